@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Start Redis (loopback) and PostgreSQL where they are not answering; create the test database.
+set -euo pipefail
+if ! redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null 2>&1; then
+  echo "starting redis on 127.0.0.1:6379"
+  mkdir -p /var/lib/redis /var/log/redis
+  redis-server --daemonize yes --bind 127.0.0.1 --port 6379 --save "" --appendonly no \
+    --dir /var/lib/redis --logfile /var/log/redis/ivc.log
+  for _ in $(seq 50); do redis-cli -h 127.0.0.1 ping >/dev/null 2>&1 && break; sleep 0.1; done
+fi
+if ! pg_isready -q -h 127.0.0.1 -p 5432 2>/dev/null; then
+  version=$(ls /etc/postgresql 2>/dev/null | sort -V | tail -n 1)
+  if [ -z "$version" ]; then
+    echo "no PostgreSQL cluster found; the tests that need it will be skipped" >&2
+  else
+    echo "starting PostgreSQL $version"
+    pg_ctlcluster --skip-systemctl-redirect "$version" main start || true
+    for _ in $(seq 100); do pg_isready -q -h 127.0.0.1 -p 5432 && break; sleep 0.2; done
+  fi
+fi
+if pg_isready -q -h 127.0.0.1 -p 5432 2>/dev/null; then
+  if ! psql -h 127.0.0.1 -U postgres -tAc "SELECT 1 FROM pg_database WHERE datname='ivc_test'" 2>/dev/null | grep -q 1; then
+    su postgres -c "psql -qc 'CREATE DATABASE ivc_test'" 2>/dev/null \
+      || psql -h 127.0.0.1 -U postgres -qc 'CREATE DATABASE ivc_test' 2>/dev/null \
+      || echo "could not create database ivc_test" >&2
+  fi
+fi

@@ -1,0 +1,102 @@
+"""Studies: upload a CT, look it up, ask for its segmentation."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException, Request, Response, status
+from starlette.concurrency import run_in_threadpool
+
+from ivccommon.imaging.io import probe_volume
+from ivccommon.pipeline import SegmentationRequest
+from ivccommon.segmentation.region_growing import seed_indices
+from services.api.deps import SessionDep, SettingsDep, TenantDep
+from services.api.routes.records import geometry_of, geometry_record, get_owned, job_public, study_public
+from services.api.schemas import ErrorPublic, JobPublic, StudyPublic
+from services.api.uploads import arrange_study, receive_files
+from services.common.db import Job, JobState, Study, new_id, utcnow
+
+router = APIRouter(prefix="/v1", tags=["studies"])
+
+SEGMENTATION_STAGES = ["segment", "surface"]
+
+UPLOAD_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "properties": {
+                        "files": {
+                            "type": "array",
+                            "items": {"type": "string", "format": "binary"},
+                            "description": "one .nrrd/.nii/.nii.gz file, the DICOM files of one series, "
+                            "or one zip of a DICOM series",
+                        }
+                    },
+                    "required": ["files"],
+                }
+            }
+        },
+    }
+}
+
+ERRORS = {code: {"model": ErrorPublic} for code in (401, 404, 413, 415, 422)}
+
+
+@router.post("/studies", status_code=status.HTTP_201_CREATED, response_model=StudyPublic,
+             openapi_extra=UPLOAD_BODY, responses=ERRORS)
+async def upload_study(request: Request, settings: SettingsDep, session: SessionDep, tenant: TenantDep) -> StudyPublic:
+    """Upload a CT study, streamed to disk; it is checked before it is kept."""
+    study_id = new_id()
+    workdir = Path(tempfile.mkdtemp(dir=settings.upload_dir, prefix="upload-"))
+    try:
+        files = await receive_files(request, workdir, max_bytes=settings.max_upload_bytes,
+                                    max_files=settings.max_upload_files)
+        image_format, image_path = await run_in_threadpool(
+            arrange_study, files, workdir, max_bytes=settings.max_upload_bytes,
+            max_files=settings.max_upload_files)
+        geometry = await run_in_threadpool(probe_volume, image_path)
+        size = sum(p.stat().st_size for p in workdir.rglob("*") if p.is_file())
+        count = sum(1 for p in workdir.rglob("*") if p.is_file())
+        relative = Path(study_id) / image_path.relative_to(workdir)
+        os.replace(workdir, settings.study_dir / study_id)
+        study = Study(id=study_id, tenant=tenant, image_format=image_format, relative_path=str(relative),
+                      size_bytes=size, file_count=count, geometry=geometry_record(geometry))
+        session.add(study)
+        session.commit()
+    finally:
+        if workdir.exists():
+            shutil.rmtree(workdir, ignore_errors=True)
+    return study_public(study)
+
+
+@router.get("/studies/{study_id}", response_model=StudyPublic, responses=ERRORS)
+def get_study(study_id: str, session: SessionDep, tenant: TenantDep) -> StudyPublic:
+    return study_public(get_owned(session, Study, study_id, tenant))
+
+
+@router.post("/studies/{study_id}/segmentations", status_code=status.HTTP_202_ACCEPTED,
+             response_model=JobPublic, responses={**ERRORS, 503: {"model": ErrorPublic}})
+def request_segmentation(study_id: str, body: SegmentationRequest, request: Request, response: Response,
+                         session: SessionDep, tenant: TenantDep) -> JobPublic:
+    """Queue segmentation then surface extraction; seeds are checked against the study's grid now."""
+    study = get_owned(session, Study, study_id, tenant)
+    seed_indices(geometry_of(study), body.segmentation.seeds_mm)
+    job = Job(id=new_id(), tenant=tenant, study_id=study.id, kind="segmentation", stages=SEGMENTATION_STAGES,
+              request=body.model_dump(mode="json"), task_ids=[new_id() for _ in SEGMENTATION_STAGES])
+    session.add(job)
+    session.commit()
+    try:
+        request.app.state.enqueue(job)
+    except Exception as error:  # broker down: the job cannot run, say so rather than leave it queued
+        job.state, job.error, job.finished_at = JobState.failed.value, "the job queue is unreachable", utcnow()
+        session.commit()
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "the job queue is unreachable; retry later") \
+            from error
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    return job_public(session, job)

@@ -1,0 +1,34 @@
+"""The Celery application: Redis broker, durable-job settings, one queue.
+
+Job state lives in SQL (``services.common.db``); Celery results are not kept. Tasks acknowledge
+late and workers prefetch one message, so a task whose worker dies is delivered again; Redis's
+visibility timeout is set longer than the longest stage so a slow task is not handed out twice.
+"""
+
+from __future__ import annotations
+
+from celery import Celery
+
+from services.common.settings import Settings
+
+STAGE_TASKS = {"segment": "ivc.segment", "surface": "ivc.surface"}
+"""Celery task name of each pipeline stage."""
+
+
+def make_celery(settings: Settings) -> Celery:
+    app = Celery("ivc", broker=settings.broker_url)
+    app.conf.update(
+        task_acks_late=True,
+        task_reject_on_worker_lost=True,
+        worker_prefetch_multiplier=1,
+        task_ignore_result=True,
+        task_serializer="json",
+        accept_content=["json"],
+        task_time_limit=settings.stage_time_limit_s,
+        task_soft_time_limit=max(1, settings.stage_time_limit_s - 30),
+        broker_transport_options={"visibility_timeout": 2 * settings.stage_time_limit_s},
+        broker_connection_retry_on_startup=True,
+        worker_hijack_root_logger=False,
+        worker_send_task_events=False,
+    )
+    return app

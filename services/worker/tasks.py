@@ -1,0 +1,175 @@
+"""Celery tasks: one thin adapter per pipeline stage.
+
+A task gets a job id, reads its inputs from the job record and the artifact store, calls the
+pure stage from ``ivccommon.pipeline``, stores what it made and records progress. Bad input ends
+the job as ``failed`` with the stage's message; nothing a user sends can crash the worker.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from celery.exceptions import Ignore, SoftTimeLimitExceeded
+from sqlalchemy import select
+
+from ivccommon.errors import IvcError
+from ivccommon.imaging.io import read_label_map, read_volume, write_volume
+from ivccommon.pipeline import SegmentationRequest, build_surface, segment
+from ivccommon.storage import ArtifactStore
+from ivccommon.surface.mesh import write_surface
+from services.common.db import (
+    FINISHED_STATES,
+    Artifact,
+    Job,
+    JobState,
+    Study,
+    make_engine,
+    make_sessionmaker,
+    utcnow,
+)
+from services.common.settings import Settings
+from services.worker.celery_app import STAGE_TASKS, make_celery
+
+log = logging.getLogger("ivc.worker")
+
+settings = Settings()
+settings.ensure_dirs()
+celery = make_celery(settings)
+Session = make_sessionmaker(make_engine(settings.sqlalchemy_url))
+store = ArtifactStore(settings.artifact_dir)
+
+
+class JobCancelled(Exception):
+    """The job was cancelled while a stage ran."""
+
+
+class StageContext:
+    """What a stage adapter needs: the job, progress reporting and artifact output."""
+
+    def __init__(self, job: Job, stage: str, workdir: Path) -> None:
+        self.job_id = job.id
+        self.tenant = job.tenant
+        self.study_id = job.study_id
+        self.request = SegmentationRequest.model_validate(job.request)
+        self.stage = stage
+        self.stage_index = job.stages.index(stage)
+        self.stage_count = len(job.stages)
+        self.workdir = workdir
+        self._last_write = 0.0
+
+    def progress(self, fraction: float, message: str) -> None:
+        """Record stage progress (throttled) and stop if the job was cancelled meanwhile."""
+        now = time.monotonic()
+        if now - self._last_write < settings.progress_interval_s and fraction < 1.0:
+            return
+        self._last_write = now
+        overall = (self.stage_index + min(max(fraction, 0.0), 1.0)) / self.stage_count
+        with Session.begin() as session:
+            job = session.get(Job, self.job_id)
+            if job.state == JobState.cancelled:
+                raise JobCancelled()
+            job.progress = max(job.progress, round(overall, 4))
+            job.message = f"{self.stage}: {message}"
+
+    def artifact_file(self, kind: str) -> Path:
+        """A copy, under its own file name, of an earlier stage's artifact of this job."""
+        with Session() as session:
+            record = session.scalars(
+                select(Artifact).where(Artifact.job_id == self.job_id, Artifact.kind == kind)
+            ).first()
+        if record is None:
+            raise RuntimeError(f"job {self.job_id} has no {kind} artifact")
+        return store.copy_out(record.sha256, self.workdir / record.filename)
+
+    def save(self, path: Path, *, kind: str, media_type: str, parameters: dict) -> None:
+        """Store ``path`` and record it as this job's artifact (replacing one from a retry)."""
+        digest, size = store.put_file(path)
+        with Session.begin() as session:
+            record = session.scalars(
+                select(Artifact).where(Artifact.job_id == self.job_id, Artifact.filename == path.name)
+            ).first() or Artifact(job_id=self.job_id, tenant=self.tenant, study_id=self.study_id,
+                                  filename=path.name)
+            record.kind, record.stage, record.media_type = kind, self.stage, media_type
+            record.sha256, record.size_bytes, record.parameters = digest, size, parameters
+            session.add(record)
+
+
+def run_stage(job_id: str, stage: str, work: Callable[[StageContext], None]) -> None:
+    """Run one stage of a job, recording state, progress and errors; never raises on bad input."""
+    with Session.begin() as session:
+        job = session.get(Job, job_id)
+        if job is None or job.state in FINISHED_STATES:
+            raise Ignore()
+        job.state, job.stage = JobState.running.value, stage
+        job.progress = max(job.progress, job.stages.index(stage) / len(job.stages))
+        job.message = f"{stage}: started"
+        context_job = job
+    with tempfile.TemporaryDirectory(dir=settings.data_dir / "uploads", prefix=f"{stage}-") as workdir:
+        context = StageContext(context_job, stage, Path(workdir))
+        try:
+            work(context)
+        except JobCancelled:
+            log.info("job %s cancelled during %s", job_id, stage)
+            raise Ignore() from None
+        except IvcError as error:
+            _finish(job_id, JobState.failed, error=f"{stage}: {error}")
+            raise Ignore() from None
+        except SoftTimeLimitExceeded:
+            _finish(job_id, JobState.failed, error=f"{stage}: exceeded the time limit of "
+                    f"{settings.stage_time_limit_s} s")
+            raise Ignore() from None
+        except Exception as error:  # a bug, not bad input: keep the worker alive, tell the user
+            log.exception("job %s: stage %s failed", job_id, stage)
+            _finish(job_id, JobState.failed, error=f"{stage}: internal error ({type(error).__name__})")
+            raise Ignore() from None
+    if context.stage_index == context.stage_count - 1:
+        _finish(job_id, JobState.succeeded)
+
+
+def _finish(job_id: str, state: JobState, *, error: str | None = None) -> None:
+    with Session.begin() as session:
+        job = session.get(Job, job_id)
+        if job.state == JobState.cancelled:
+            return
+        job.state, job.error, job.finished_at = state.value, error, utcnow()
+        if state == JobState.succeeded:
+            job.progress, job.message = 1.0, "done"
+
+
+def _segment(context: StageContext) -> None:
+    with Session() as session:
+        study = session.get(Study, context.study_id)
+        source = settings.study_dir / study.relative_path
+    volume = read_volume(source)
+    context.progress(0.2, "image read")
+    params = context.request.segmentation
+    label = segment(volume, params, progress=lambda f, m: context.progress(0.2 + 0.7 * f, m))
+    path = write_volume(label, context.workdir / "label.nrrd")
+    context.save(path, kind="label", media_type="application/x-nrrd", parameters=params.model_dump())
+
+
+def _surface(context: StageContext) -> None:
+    label = read_label_map(context.artifact_file("label"))
+    params = context.request.surface
+    result = build_surface(label, params, progress=lambda f, m: context.progress(0.9 * f, m))
+    parameters = params.model_dump()
+    for suffix, media_type in ((".vtp", "application/vnd.vtk.vtp+xml"), (".stl", "model/stl")):
+        path = write_surface(result.surface, context.workdir / f"surface{suffix}")
+        context.save(path, kind="surface", media_type=media_type, parameters=parameters)
+    quality = context.workdir / "surface.json"
+    quality.write_text(result.quality.model_dump_json(indent=2))
+    context.save(quality, kind="surface-quality", media_type="application/json", parameters=parameters)
+
+
+@celery.task(name=STAGE_TASKS["segment"])
+def segment_task(job_id: str) -> None:
+    run_stage(job_id, "segment", _segment)
+
+
+@celery.task(name=STAGE_TASKS["surface"])
+def surface_task(job_id: str) -> None:
+    run_stage(job_id, "surface", _surface)

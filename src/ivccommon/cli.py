@@ -1,0 +1,244 @@
+"""The ``ivc`` command: every stage from a shell, no server needed.
+
+Options of a stage come from its pydantic parameter model, so the CLI, the API schema and the
+defaults cannot drift apart. Errors print one line (``ivc: error: ...``) and exit 2 for bad input,
+1 for anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from types import UnionType
+from typing import Literal, Union, get_args, get_origin
+
+from pydantic import BaseModel
+
+from ivccommon.errors import InvalidInputError, IvcError
+
+COORDINATE_OPTIONS = ("--seed",)
+COORDINATES = re.compile(r"^-?\d*\.?\d+(e-?\d+)?(,-?\d*\.?\d+(e-?\d+)?){2}$", re.IGNORECASE)
+
+
+class Progress:
+    """A one-line progress bar on stderr (plain lines when stderr is not a terminal)."""
+
+    def __init__(self, title: str, *, stream=None) -> None:
+        self.title = title
+        self.stream = stream or sys.stderr
+        self.interactive = self.stream.isatty()
+        self.started = time.monotonic()
+        self._last = ""
+
+    def __call__(self, fraction: float, message: str) -> None:
+        fraction = min(max(fraction, 0.0), 1.0)
+        filled = int(round(24 * fraction))
+        line = f"{self.title} [{'#' * filled}{'.' * (24 - filled)}] {100 * fraction:3.0f}% {message}"
+        if self.interactive:
+            self.stream.write("\r\033[K" + line[:150])
+        elif line != self._last:
+            self.stream.write(line + "\n")
+        self._last = line
+        self.stream.flush()
+
+    def done(self, message: str = "done") -> None:
+        self(1.0, f"{message} ({time.monotonic() - self.started:.1f} s)")
+        if self.interactive:
+            self.stream.write("\n")
+
+
+def parse_point(text: str) -> tuple[float, float, float]:
+    """``"x,y,z"`` in mm to a tuple; negative values need no ``=``."""
+    parts = text.split(",")
+    try:
+        point = tuple(float(p) for p in parts)
+    except ValueError:
+        point = ()
+    if len(point) != 3:
+        raise argparse.ArgumentTypeError(f"expected three numbers x,y,z in mm, got {text!r}")
+    return point  # type: ignore[return-value]
+
+
+def join_coordinate_values(argv: Sequence[str]) -> list[str]:
+    """Turn ``--seed -25.5,10,-3`` into ``--seed=-25.5,10,-3`` (argparse takes it for an option)."""
+    out: list[str] = []
+    args = list(argv)
+    index = 0
+    while index < len(args):
+        arg = args[index]
+        if arg in COORDINATE_OPTIONS and index + 1 < len(args) and COORDINATES.match(args[index + 1]):
+            out.append(f"{arg}={args[index + 1]}")
+            index += 2
+            continue
+        out.append(arg)
+        index += 1
+    return out
+
+
+def add_model_options(parser: argparse.ArgumentParser, model: type[BaseModel], *, prefix: str = "") -> None:
+    """Add ``--[prefix-]field-name`` options for the scalar fields of ``model`` (defaults from it)."""
+    for name, info in model.model_fields.items():
+        annotation = info.annotation
+        if get_origin(annotation) in (Union, UnionType):
+            annotation = next(a for a in get_args(annotation) if a is not type(None))
+        option = "--" + (f"{prefix}-" if prefix else "") + name.replace("_", "-")
+        help_text = f"{info.description or name} (default: {info.default})"
+        dest = f"{prefix}_{name}".replace("-", "_") if prefix else name
+        if get_origin(annotation) is Literal:
+            parser.add_argument(option, dest=dest, choices=get_args(annotation), default=None, help=help_text)
+        elif annotation is bool:
+            parser.add_argument(option, dest=dest, action=argparse.BooleanOptionalAction, default=None,
+                                help=help_text)
+        elif annotation in (int, float, str):
+            parser.add_argument(option, dest=dest, type=annotation, default=None, help=help_text)
+
+
+def model_from_options(model: type[BaseModel], namespace: argparse.Namespace, *, prefix: str = "") -> BaseModel:
+    """Build ``model`` from the options :func:`add_model_options` added (unset ones keep defaults)."""
+    values = {}
+    for name in model.model_fields:
+        dest = f"{prefix}_{name}".replace("-", "_") if prefix else name
+        value = getattr(namespace, dest, None)
+        if value is not None:
+            values[name] = value
+    try:
+        return model.model_validate(values)
+    except ValueError as error:
+        raise InvalidInputError(_first_validation_message(error)) from None
+
+
+def _first_validation_message(error: ValueError) -> str:
+    errors = getattr(error, "errors", None)
+    if callable(errors):
+        first = errors()[0]
+        location = ".".join(str(p) for p in first.get("loc", ()))
+        return f"{location}: {first.get('msg')}" if location else str(first.get("msg"))
+    return str(error)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from ivccommon.imaging.phantom import ANATOMIES, RESOLUTIONS
+    from ivccommon.segmentation import METHODS, RegionGrowingParams
+    from ivccommon.surface.smoothing import SmoothingParams
+
+    parser = argparse.ArgumentParser(
+        prog="ivc", description="IVC filter planning stages. Coordinates are LPS millimetres.")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    phantom = commands.add_parser("phantom", help="write a synthetic CT of the IVC with its ground truth",
+                                  description="Synthetic venous-phase CT with truth label and seed points.")
+    phantom.add_argument("--anatomy", choices=ANATOMIES, default="idealized")
+    phantom.add_argument("--resolution", choices=list(RESOLUTIONS), default="patient",
+                         help="patient: 0.87 x 0.87 x 1.5 mm; idealized: 0.44 x 0.44 x 0.6 mm")
+    phantom.add_argument("--format", choices=("nrrd", "dicom"), default="nrrd", dest="image_format")
+    phantom.add_argument("--out", type=Path, required=True, help="output directory")
+    phantom.add_argument("--noise-hu", type=float, default=20.0, help="Gaussian noise std, HU (default 20)")
+    phantom.add_argument("--random-seed", type=int, default=0)
+
+    segment = commands.add_parser("segment", help="segment the vein from seed points",
+                                  description="Segment the IVC and its tributaries into a label map.")
+    segment.add_argument("image", type=Path, help=".nrrd, .nii, .nii.gz or a DICOM series directory")
+    segment.add_argument("--seed", type=parse_point, action="append", required=True, metavar="X,Y,Z",
+                         help="seed point in mm (LPS), repeatable; e.g. --seed -25.5,10,-3")
+    segment.add_argument("--method", choices=list(METHODS), default="region-growing")
+    segment.add_argument("--out", type=Path, required=True, help="label map to write (.nrrd)")
+    add_model_options(segment, RegionGrowingParams)
+
+    surface = commands.add_parser("surface", help="smoothed marching-cubes surface of a label map",
+                                  description="Surface of a label map; writes SURFACE.json with quality.")
+    surface.add_argument("label", type=Path, help="label map (.nrrd, .nii, .nii.gz)")
+    surface.add_argument("--out", type=Path, required=True, help="surface to write (.vtp or .stl)")
+    add_model_options(surface, SmoothingParams, prefix="smoothing")
+
+    demo = commands.add_parser("demo", help="run every stage on a built-in phantom",
+                               description="Phantom → DICOM → segmentation → surface, in process.")
+    demo.add_argument("--out", type=Path, required=True, help="output directory")
+    demo.add_argument("--anatomy", choices=ANATOMIES, default="idealized")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = join_coordinate_values(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        handler = {"phantom": _phantom, "segment": _segment, "surface": _surface, "demo": _demo}[args.command]
+        handler(args)
+    except IvcError as error:
+        print(f"\nivc: error: {error}" if sys.stderr.isatty() else f"ivc: error: {error}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError) as error:
+        print(f"ivc: error: {error.strerror}: {error.filename}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ivc: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _phantom(args: argparse.Namespace) -> None:
+    from ivccommon.imaging.phantom import make_phantom, write_phantom
+
+    progress = Progress("phantom")
+    progress(0.0, f"{args.anatomy}, {args.resolution} resolution")
+    phantom = make_phantom(args.anatomy, args.resolution, noise_hu=args.noise_hu, random_seed=args.random_seed)
+    progress(0.6, "writing")
+    paths = write_phantom(phantom, args.out, image_format=args.image_format)
+    progress.done()
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+
+
+def _segment(args: argparse.Namespace) -> None:
+    from ivccommon.imaging.io import read_volume, write_volume
+    from ivccommon.pipeline import SegmentationParams, segment
+    from ivccommon.segmentation import RegionGrowingParams
+
+    if args.out.suffix.lower() != ".nrrd" and not args.out.name.lower().endswith((".nii", ".nii.gz")):
+        raise InvalidInputError(f"--out must end in .nrrd, .nii or .nii.gz, got {args.out.name!r}")
+    region = model_from_options(RegionGrowingParams, args)
+    params = SegmentationParams(seeds_mm=args.seed, method=args.method, region_growing=region)
+    progress = Progress("segment")
+    progress(0.0, "reading image")
+    volume = read_volume(args.image)
+    label = segment(volume, params, progress=lambda f, m: progress(0.1 + 0.85 * f, m))
+    write_volume(label, args.out)
+    progress.done(f"{label.foreground_volume_mm3:.0f} mm³")
+    print(args.out)
+
+
+def _surface(args: argparse.Namespace) -> None:
+    from ivccommon.imaging.io import read_label_map
+    from ivccommon.pipeline import SurfaceParams, build_surface
+    from ivccommon.surface.mesh import SURFACE_SUFFIXES, write_surface
+    from ivccommon.surface.smoothing import SmoothingParams
+
+    if args.out.suffix.lower() not in SURFACE_SUFFIXES:
+        raise InvalidInputError(f"--out must end in .vtp or .stl, got {args.out.name!r}")
+    params = SurfaceParams(smoothing=model_from_options(SmoothingParams, args, prefix="smoothing"))
+    progress = Progress("surface")
+    progress(0.0, "reading label map")
+    label = read_label_map(args.label)
+    result = build_surface(label, params, progress=lambda f, m: progress(0.1 + 0.85 * f, m))
+    write_surface(result.surface, args.out)
+    quality_path = args.out.with_suffix(".json")
+    quality_path.write_text(result.quality.model_dump_json(indent=2))
+    progress.done(f"{result.quality.triangle_count} triangles")
+    print(args.out)
+    print(quality_path)
+
+
+def _demo(args: argparse.Namespace) -> None:
+    from ivccommon.pipeline import run_demo
+
+    summary = run_demo(args.out, anatomy=args.anatomy, progress=Progress("demo"))
+    print(json.dumps(summary, indent=2))
+    print(f"outputs are in {args.out.resolve()}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
