@@ -170,7 +170,8 @@ def extract_zip(archive: Path, directory: Path, *, max_bytes: int, max_files: in
 
 
 def _is_hidden(name: str) -> bool:
-    return any(part.startswith(".") or part == "__MACOSX" for part in re.split(r"[\\/]", name) if part)
+    parts = [part for part in re.split(r"[\\/]", name) if part not in ("", ".", "..")]
+    return any(part.startswith(".") or part == "__MACOSX" for part in parts)
 
 
 def arrange_study(files: list[Path], directory: Path, *, max_bytes: int, max_files: int) -> tuple[str, Path]:
@@ -181,7 +182,7 @@ def arrange_study(files: list[Path], directory: Path, *, max_bytes: int, max_fil
     takes: the file, or the directory holding the series.
     """
     if len(files) == 1 and is_zip(files[0]):
-        series = directory / "dicom"
+        series = directory / "series"
         series.mkdir()
         extract_zip(files[0], series, max_bytes=max_bytes, max_files=max_files)
         files[0].unlink()
@@ -197,7 +198,7 @@ def arrange_study(files: list[Path], directory: Path, *, max_bytes: int, max_fil
             "upload one NRRD or NIfTI file, one zip of a DICOM series, or the DICOM files of one series "
             "(detached .nhdr headers are not supported)"
         )
-    series = directory / "dicom"
+    series = directory / "series"
     series.mkdir()
     for path in files:
         shutil.move(path, series / path.name)

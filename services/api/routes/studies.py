@@ -10,6 +10,7 @@ from pathlib import Path
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
+from ivccommon.errors import ImageReadError
 from ivccommon.imaging.io import probe_volume
 from ivccommon.pipeline import SegmentationRequest
 from ivccommon.segmentation.region_growing import seed_indices
@@ -60,7 +61,10 @@ async def upload_study(request: Request, settings: SettingsDep, session: Session
         image_format, image_path = await run_in_threadpool(
             arrange_study, files, workdir, max_bytes=settings.max_upload_bytes,
             max_files=settings.max_upload_files)
-        geometry = await run_in_threadpool(probe_volume, image_path)
+        try:
+            geometry = await run_in_threadpool(probe_volume, image_path)
+        except ImageReadError as error:
+            raise ImageReadError(f"the upload is not a readable CT: {error}") from None
         size = sum(p.stat().st_size for p in workdir.rglob("*") if p.is_file())
         count = sum(1 for p in workdir.rglob("*") if p.is_file())
         relative = Path(study_id) / image_path.relative_to(workdir)

@@ -2,8 +2,13 @@
 
 The window is ``mean ± window_sigma · std`` of the voxels within ``neighbourhood_radius_mm`` of
 the seeds (pooled over all seeds), or explicit HU bounds. Voxels inside the window that are
-connected to a seed (face connectivity by default, which leaks least) form the label; enclosed
-holes (noise dips inside the lumen) are filled.
+connected to a seed (face connectivity by default, which leaks least) form the region.
+
+A window wide enough to stay inside the lumen despite noise misses the partial-volume rim: the
+scanner blurs the wall, so rim voxels whose centres are in the lumen read between vessel and
+tissue. The region is therefore grown on by at most ``boundary_voxels`` voxels into voxels
+brighter than the half-way level between the vessel mean and the tissue just outside it (the
+half-maximum rule for a blurred edge). Last, enclosed holes (noise dips in the lumen) are filled.
 
 Thresholding and connected components come from ``scipy.ndimage``; only the seed statistics and
 the checks that make the result trustworthy are written here.
@@ -35,6 +40,10 @@ class RegionGrowingParams(BaseModel):
     upper_hu: float | None = Field(None, description="explicit upper bound (HU); overrides the adaptive one")
     connectivity: int = Field(6, description="6 (faces) or 26 (faces, edges, corners)")
     fill_holes: bool = Field(True, description="fill cavities enclosed by the region")
+    boundary_voxels: int = Field(1, ge=0, le=10, description="partial-volume rim growth, voxels (0: none)")
+    boundary_level: float = Field(
+        0.5, gt=0, lt=1, description="rim threshold as a fraction from the tissue to the vessel mean"
+    )
     max_volume_fraction: float = Field(
         0.3, gt=0, le=1, description="refuse a region larger than this fraction of the volume (a leak)"
     )
@@ -77,8 +86,8 @@ def seed_indices(volume: Volume | VolumeGeometry, seeds_mm: Sequence[Sequence[fl
     return np.asarray(rows, dtype=int)
 
 
-def seed_window(volume: Volume, seeds_kji: np.ndarray, params: RegionGrowingParams) -> tuple[float, float]:
-    """Intensity window (lower, upper) in the volume's units from the seeds' neighbourhood."""
+def seed_window(volume: Volume, seeds_kji: np.ndarray, params: RegionGrowingParams) -> tuple[float, float, float]:
+    """Intensity window (lower, upper) and the seeds' mean, in the volume's units (HU for CT)."""
     samples = []
     radius_vox = np.maximum(
         1, np.ceil(params.neighbourhood_radius_mm / np.asarray(volume.spacing_mm)[::-1]).astype(int)
@@ -106,7 +115,7 @@ def seed_window(volume: Volume, seeds_kji: np.ndarray, params: RegionGrowingPara
     std = max(std, 1.0)
     lower = params.lower_hu if params.lower_hu is not None else mean - params.window_sigma * std
     upper = params.upper_hu if params.upper_hu is not None else mean + params.window_sigma * std
-    return lower, upper
+    return lower, upper, mean
 
 
 def region_growing(
@@ -144,7 +153,7 @@ def region_growing(
     params = params or RegionGrowingParams()
     report = progress or (lambda fraction, message: None)
     seeds = seed_indices(volume, seeds_mm)
-    lower, upper = seed_window(volume, seeds, params)
+    lower, upper, vessel_mean = seed_window(volume, seeds, params)
     report(0.1, f"window {lower:.0f} to {upper:.0f}")
 
     in_window = (volume.array >= lower) & (volume.array <= upper)
@@ -162,6 +171,9 @@ def region_growing(
     wanted = np.unique(components[tuple(seeds.T)])
     region = np.isin(components, wanted)
     del components
+    if params.boundary_voxels:
+        _grow_rim(volume.array, region, vessel_mean, upper, params, structure)
+        report(0.8, "partial-volume rim added")
     if params.fill_holes:
         region = ndimage.binary_fill_holes(region)
     report(0.9, "holes filled")
@@ -178,6 +190,29 @@ def region_growing(
         )
     report(1.0, f"{count} voxels")
     return LabelMap(region.astype(np.uint8), volume.spacing_mm, volume.origin_mm, volume.direction)
+
+
+def _grow_rim(array: np.ndarray, region: np.ndarray, vessel_mean: float, upper: float,
+              params: RegionGrowingParams, structure: np.ndarray) -> None:
+    """Add, in place, rim voxels above the half-way level between tissue and vessel (see module doc)."""
+    margin = params.boundary_voxels + 3
+    occupied = np.argwhere(region)
+    low = np.maximum(occupied.min(axis=0) - margin, 0)
+    high = np.minimum(occupied.max(axis=0) + margin + 1, region.shape)
+    window = tuple(slice(a, b) for a, b in zip(low, high, strict=True))
+    core, values = region[window], array[window]
+    near = ndimage.binary_dilation(core, structure, iterations=1)
+    outside = ndimage.binary_dilation(core, structure, iterations=3) & ~near
+    if not outside.any():
+        return
+    tissue = float(np.median(values[outside]))
+    level = tissue + params.boundary_level * (vessel_mean - tissue)
+    allowed = (values >= level) & (values <= upper)
+    for _ in range(params.boundary_voxels):
+        added = ndimage.binary_dilation(core, structure) & allowed & ~core
+        if not added.any():
+            break
+        core |= added
 
 
 def _fmt(point: np.ndarray) -> str:

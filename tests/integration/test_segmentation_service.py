@@ -1,0 +1,180 @@
+"""End to end through real parts: HTTP upload → Redis → a Celery worker process → SQL → download.
+
+The API runs in process (Starlette's test client speaks real HTTP semantics to it); the worker is a
+separate ``celery worker`` process on the same Redis and database, as in production. Runs once on
+SQLite and once on PostgreSQL (when the server answers, as ``make test`` ensures).
+"""
+
+from __future__ import annotations
+
+import gzip
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import create_engine
+
+from ivccommon.imaging.phantom import make_phantom, write_phantom
+from ivccommon.surface.mesh import read_surface
+from ivccommon.surface.quality import surface_quality
+from services.api.main import create_app
+from services.common.db import Base
+from tests.service_support import POSTGRES_URL, REDIS_URL, TOKENS, auth, flush_broker, port_open, require_redis
+
+pytestmark = pytest.mark.integration
+
+ROOT = Path(__file__).resolve().parents[2]
+JOB_TIMEOUT_S = 300
+
+
+def database_urls() -> list:
+    return [
+        pytest.param("", id="sqlite"),
+        pytest.param(POSTGRES_URL, id="postgresql", marks=pytest.mark.skipif(
+            not port_open("127.0.0.1", 5432), reason="PostgreSQL is not running on 127.0.0.1:5432")),
+    ]
+
+
+@pytest.fixture(scope="module")
+def phantom_series(tmp_path_factory):
+    out = tmp_path_factory.mktemp("phantom")
+    phantom = make_phantom("idealized", "patient")
+    paths = write_phantom(phantom, out, image_format="dicom")
+    return phantom, sorted(Path(paths["ct"]).iterdir())
+
+
+@pytest.fixture(params=database_urls())
+def service(request, tmp_path):
+    """(test client, worker process) sharing a data directory, a database and Redis."""
+    require_redis()
+    flush_broker()
+    database_url = request.param
+    if database_url:
+        engine = create_engine(database_url)
+        Base.metadata.drop_all(engine)
+        engine.dispose()
+    data_dir = tmp_path / "data"
+    env = {
+        **os.environ,
+        "IVC_DATA_DIR": str(data_dir),
+        "IVC_DATABASE_URL": database_url,
+        "IVC_BROKER_URL": REDIS_URL,
+        "IVC_API_TOKENS": ",".join(f"{t}:{k}" for t, k in TOKENS.items()),
+        "IVC_PROGRESS_INTERVAL_S": "0",
+    }
+    from tests.service_support import make_settings
+
+    app = create_app(make_settings(data_dir, database_url=database_url))
+    log = open(tmp_path / "worker.log", "w")  # noqa: SIM115 - closed below
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "celery", "-A", "services.worker.tasks", "worker", "--concurrency", "1",
+         "--loglevel", "INFO", "--without-gossip", "--without-mingle", "--without-heartbeat", "-n",
+         f"test-{os.getpid()}@%h"],
+        cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
+    )
+    try:
+        with TestClient(app) as client:
+            yield client, worker, tmp_path / "worker.log"
+    finally:
+        worker.terminate()
+        try:
+            worker.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            worker.kill()
+        log.close()
+
+
+def wait_for(client, job_id: str, worker) -> dict:
+    deadline = time.monotonic() + JOB_TIMEOUT_S
+    seen = []
+    while time.monotonic() < deadline:
+        job = client.get(f"/v1/jobs/{job_id}", headers=auth()).json()
+        seen.append(job["progress"])
+        if job["state"] in ("succeeded", "failed", "cancelled"):
+            assert seen == sorted(seen), "progress went backwards"
+            return job
+        assert worker.poll() is None, "the worker process died"
+        time.sleep(0.3)
+    raise AssertionError(f"job {job_id} did not finish in {JOB_TIMEOUT_S} s: {job}")
+
+
+def upload(client, paths) -> dict:
+    files = [("files", (p.name, p.read_bytes(), "application/dicom")) for p in paths]
+    response = client.post("/v1/studies", files=files, headers=auth())
+    assert response.status_code == 201, response.text
+    return response.json()
+
+
+def segment(client, study_id: str, seed) -> dict:
+    response = client.post(f"/v1/studies/{study_id}/segmentations",
+                           json={"segmentation": {"seeds_mm": [seed]}}, headers=auth())
+    assert response.status_code == 202, response.text
+    return response.json()
+
+
+def test_dicom_upload_to_watertight_surface(service, phantom_series, tmp_path):
+    client, worker, worker_log = service
+    phantom, slices = phantom_series
+    study = upload(client, slices)
+    job = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
+    assert job["state"] == "succeeded", (job, worker_log.read_text()[-3000:])
+    assert job["progress"] == 1.0
+    artifacts = {a["filename"]: a for a in job["artifacts"]}
+    assert set(artifacts) == {"label.nrrd", "surface.vtp", "surface.stl", "surface.json"}
+
+    vtp = artifacts["surface.vtp"]
+    head = client.get(vtp["url"], headers={**auth(), "Range": "bytes=0-99"})
+    assert head.status_code == 206
+    assert head.headers["content-range"] == f"bytes 0-99/{vtp['size_bytes']}"
+    assert len(head.content) == 100
+    full = client.get(vtp["url"], headers=auth())
+    assert full.status_code == 200
+    assert full.headers["content-type"] == "application/vnd.vtk.vtp+xml"
+    assert 'filename="surface.vtp"' in full.headers["content-disposition"]
+    assert head.content == full.content[:100]
+    (tmp_path / "surface.vtp").write_bytes(full.content)
+
+    quality = surface_quality(read_surface(tmp_path / "surface.vtp"))
+    truth_mm3 = phantom.truth.foreground_volume_mm3
+    assert quality.watertight and quality.manifold
+    assert abs(quality.enclosed_volume_mm3 / truth_mm3 - 1) < 0.05  # the issue's acceptance bound
+    reported = client.get(artifacts["surface.json"]["url"], headers=auth()).json()
+    assert reported["watertight"] is True
+    assert client.get(vtp["url"], headers=auth("beta")).status_code == 404
+
+
+def test_bad_voxel_data_fails_the_job_and_the_worker_lives_on(service, phantom_series, tmp_path):
+    client, worker, worker_log = service
+    phantom, slices = phantom_series
+    nrrd_path = tmp_path / "broken.nrrd"
+    from ivccommon.imaging.io import write_volume
+
+    write_volume(phantom.ct, nrrd_path)
+    raw = nrrd_path.read_bytes()
+    header_end = raw.index(b"\n\n") + 2
+    nrrd_path.write_bytes(raw[:header_end] + gzip.compress(b"\0" * 1000))  # header fine, voxels missing
+    files = [("files", ("broken.nrrd", nrrd_path.read_bytes(), "application/octet-stream"))]
+    study = client.post("/v1/studies", files=files, headers=auth()).json()
+    job = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
+    assert job["state"] == "failed"
+    assert job["error"].startswith("segment: could not read the voxel data"), job["error"]
+    good = upload(client, slices)
+    after = wait_for(client, segment(client, good["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
+    assert after["state"] == "succeeded", worker_log.read_text()[-3000:]
+
+
+def test_a_cancelled_job_is_not_run(service, phantom_series):
+    client, worker, _ = service
+    phantom, slices = phantom_series
+    study = upload(client, slices)
+    job = segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])
+    cancelled = client.delete(f"/v1/jobs/{job['id']}", headers=auth())
+    assert cancelled.json()["state"] == "cancelled"
+    time.sleep(3)
+    final = client.get(f"/v1/jobs/{job['id']}", headers=auth()).json()
+    assert final["state"] == "cancelled"
+    assert worker.poll() is None

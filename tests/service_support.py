@@ -1,0 +1,45 @@
+"""Helpers for tests of the API and worker: settings on a temporary directory, real Redis."""
+
+from __future__ import annotations
+
+import os
+import socket
+
+import pytest
+
+from services.common.settings import Settings
+
+REDIS_URL = os.environ.get("IVC_TEST_REDIS_URL", "redis://127.0.0.1:6379/11")
+POSTGRES_URL = os.environ.get("IVC_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/ivc_test")
+TOKENS = {"alpha": "alpha-token-0001", "beta": "beta-token-0002"}
+
+
+def auth(tenant: str = "alpha") -> dict[str, str]:
+    return {"Authorization": f"Bearer {TOKENS[tenant]}"}
+
+
+def port_open(host: str, port: int) -> bool:
+    with socket.socket() as sock:
+        sock.settimeout(0.5)
+        return sock.connect_ex((host, port)) == 0
+
+
+def require_redis() -> None:
+    if not port_open("127.0.0.1", 6379):
+        pytest.fail("Redis is not running on 127.0.0.1:6379; `make test` starts it")
+
+
+def make_settings(data_dir, *, database_url: str = "", **overrides) -> Settings:
+    return Settings(
+        data_dir=data_dir,
+        database_url=database_url,
+        broker_url=REDIS_URL,
+        api_tokens=",".join(f"{tenant}:{token}" for tenant, token in TOKENS.items()),
+        **overrides,
+    )
+
+
+def flush_broker() -> None:
+    import redis
+
+    redis.Redis.from_url(REDIS_URL).flushdb()

@@ -1,0 +1,157 @@
+"""API behaviour without a worker: auth, tenancy, uploads, bad input (real Redis as the broker)."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from ivccommon.imaging.io import write_dicom_series, write_volume
+from services.api.main import create_app
+from tests.service_support import auth, flush_broker, make_settings, require_redis
+from tests.synthetic import tube_volume, write_tube_dicom
+
+
+@pytest.fixture
+def client(tmp_path):
+    require_redis()
+    flush_broker()
+    app = create_app(make_settings(tmp_path / "data", max_upload_bytes=3_000_000))
+    with TestClient(app) as test_client:
+        yield test_client
+
+
+def files_of(paths, content_type="application/dicom"):
+    return [("files", (p.name, p.read_bytes(), content_type)) for p in paths]
+
+
+@pytest.fixture
+def dicom_series(tmp_path):
+    return write_tube_dicom(tmp_path / "series")
+
+
+def upload(client, paths, tenant="alpha"):
+    return client.post("/v1/studies", files=files_of(paths), headers=auth(tenant))
+
+
+def test_health_and_readiness(client):
+    assert client.get("/healthz").json() == {"status": "ok"}
+    ready = client.get("/readyz")
+    assert ready.status_code == 200, ready.text
+    assert ready.json()["database"] == "ok" and ready.json()["broker"] == "ok"
+
+
+@pytest.mark.parametrize("headers", [{}, {"Authorization": "Bearer wrong-token-123"}, {"Authorization": "Basic x"}])
+def test_requests_without_a_valid_token_get_401(client, headers):
+    response = client.get("/v1/jobs/abc", headers=headers)
+    assert response.status_code == 401
+    assert response.headers["WWW-Authenticate"] == "Bearer"
+
+
+def test_dicom_series_upload_records_its_geometry(client, dicom_series):
+    response = upload(client, dicom_series)
+    assert response.status_code == 201, response.text
+    study = response.json()
+    assert study["image_format"] == "dicom" and study["file_count"] == len(dicom_series)
+    assert study["geometry"]["shape_ijk"] == [40, 40, 30]
+    np.testing.assert_allclose(study["geometry"]["spacing_mm"], [0.8, 0.8, 1.5], atol=1e-6)
+    assert client.get(f"/v1/studies/{study['id']}", headers=auth()).json()["id"] == study["id"]
+
+
+def test_zip_and_nrrd_uploads(client, dicom_series, tmp_path):
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as bundle:
+        for path in dicom_series:
+            bundle.write(path, f"../../evil/{path.name}")  # traversal names must not matter
+    response = client.post("/v1/studies", files=[("files", ("series.zip", buffer.getvalue(), "application/zip"))],
+                           headers=auth())
+    assert response.status_code == 201, response.text
+    assert response.json()["image_format"] == "dicom"
+    volume, _ = tube_volume()
+    nrrd_path = write_volume(volume, tmp_path / "ct.nrrd")
+    response = client.post("/v1/studies", files=files_of([nrrd_path], "application/octet-stream"), headers=auth())
+    assert response.status_code == 201, response.text
+    assert response.json()["image_format"] == "nrrd"
+
+
+def test_another_tenants_study_answers_404(client, dicom_series):
+    study = upload(client, dicom_series).json()
+    assert client.get(f"/v1/studies/{study['id']}", headers=auth("beta")).status_code == 404
+    request = {"segmentation": {"seeds_mm": [[0, 0, 20]]}}
+    response = client.post(f"/v1/studies/{study['id']}/segmentations", json=request, headers=auth("beta"))
+    assert response.status_code == 404
+
+
+def test_non_image_upload_is_422(client, tmp_path):
+    text = tmp_path / "notes.txt"
+    text.write_text("not an image")
+    response = upload(client, [text])
+    assert response.status_code == 422
+    assert "not a readable CT: no DICOM files" in response.json()["detail"]
+
+
+def test_truncated_dicom_is_422_naming_the_problem(client, dicom_series):
+    victim = dicom_series[5]
+    victim.write_bytes(victim.read_bytes()[: len(victim.read_bytes()) // 2])
+    response = upload(client, dicom_series)
+    assert response.status_code == 422
+    assert "truncated" in response.json()["detail"]
+
+
+def test_mixed_slice_sizes_are_422(client, tmp_path, dicom_series):
+    other_volume, _ = tube_volume(shape_kji=(3, 20, 20))
+    other = write_dicom_series(other_volume, tmp_path / "other")
+    import pydicom
+
+    uid = pydicom.dcmread(dicom_series[0]).SeriesInstanceUID
+    for path in other:  # same series, different matrix size
+        ds = pydicom.dcmread(path)
+        ds.SeriesInstanceUID = uid
+        ds.save_as(path)
+    response = upload(client, dicom_series + other)
+    assert response.status_code == 422
+    assert "size" in response.json()["detail"].lower()
+
+
+def test_upload_over_the_limit_is_413_and_leaves_nothing(client, tmp_path):
+    big = tmp_path / "big.nrrd"
+    big.write_bytes(b"\0" * 3_500_000)
+    response = client.post("/v1/studies", files=files_of([big]), headers=auth())
+    assert response.status_code == 413
+    settings = client.app.state.settings
+    assert list(settings.upload_dir.iterdir()) == []
+    assert list(settings.study_dir.iterdir()) == []
+
+
+def test_body_that_is_not_multipart_is_415(client):
+    response = client.post("/v1/studies", content=b"raw", headers={**auth(), "Content-Type": "text/plain"})
+    assert response.status_code == 415
+
+
+def test_seed_outside_the_volume_is_422_and_a_good_request_202(client, dicom_series):
+    study = upload(client, dicom_series).json()
+    url = f"/v1/studies/{study['id']}/segmentations"
+    outside = client.post(url, json={"segmentation": {"seeds_mm": [[0, 0, 900]]}}, headers=auth())
+    assert outside.status_code == 422
+    assert "outside the volume" in outside.json()["detail"]
+    accepted = client.post(url, json={"segmentation": {"seeds_mm": [[0, 0, 20]]}}, headers=auth())
+    assert accepted.status_code == 202, accepted.text
+    job = accepted.json()
+    assert job["state"] == "queued" and job["stages"] == ["segment", "surface"]
+    assert accepted.headers["Location"] == f"/v1/jobs/{job['id']}"
+    assert client.get(f"/v1/jobs/{job['id']}", headers=auth("beta")).status_code == 404
+    cancelled = client.delete(f"/v1/jobs/{job['id']}", headers=auth())
+    assert cancelled.status_code == 202 and cancelled.json()["state"] == "cancelled"
+
+
+def test_invalid_parameters_are_422(client, dicom_series):
+    study = upload(client, dicom_series).json()
+    url = f"/v1/studies/{study['id']}/segmentations"
+    bad = {"segmentation": {"seeds_mm": [[0, 0, 20]], "region_growing": {"connectivity": 8}}}
+    response = client.post(url, json=bad, headers=auth())
+    assert response.status_code == 422
+    assert "connectivity" in json.dumps(response.json())

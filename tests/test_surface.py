@@ -1,0 +1,83 @@
+import numpy as np
+import pytest
+
+from ivccommon.errors import EmptyResultError, InvalidInputError
+from ivccommon.imaging.volume import LabelMap
+from ivccommon.surface.extraction import marching_cubes_surface
+from ivccommon.surface.mesh import read_surface, write_surface
+from ivccommon.surface.quality import surface_quality
+from ivccommon.surface.smoothing import SmoothingParams, smooth_surface
+
+
+def ball_label(radius_mm=10.0, spacing=(0.87, 0.87, 1.5), centre=(5.0, -3.0, 2.0), direction=np.eye(3)):
+    shape_kji = tuple(int(np.ceil(2.6 * radius_mm / s)) for s in spacing[::-1])
+    k, j, i = np.meshgrid(*[np.arange(n) for n in shape_kji], indexing="ij")
+    offsets = np.stack([(i - shape_kji[2] / 2) * spacing[0], (j - shape_kji[1] / 2) * spacing[1],
+                        (k - shape_kji[0] / 2) * spacing[2]], axis=-1)
+    inside = np.linalg.norm(offsets, axis=-1) <= radius_mm
+    origin = np.asarray(centre) - direction @ (np.array([shape_kji[2], shape_kji[1], shape_kji[0]]) / 2 * spacing)
+    return LabelMap(inside.astype(np.uint8), spacing, origin, direction)
+
+
+def test_marching_cubes_gives_a_closed_outward_surface_of_the_right_volume():
+    label = ball_label()
+    surface = marching_cubes_surface(label)
+    quality = surface_quality(surface)
+    exact = 4 / 3 * np.pi * 10.0**3
+    assert quality.watertight and quality.manifold
+    assert quality.connected_components == 1
+    assert quality.self_intersecting_triangles == 0
+    assert quality.enclosed_volume_mm3 > 0  # outward normals
+    assert abs(quality.enclosed_volume_mm3 / exact - 1) < 0.02  # staircase at 0.87/1.5 mm voxels: within 2%
+    centre = surface.vertices_mm.mean(axis=0)
+    np.testing.assert_allclose(centre, (5.0, -3.0, 2.0), atol=0.3)  # world placement in mm
+
+
+def test_oblique_grid_places_the_surface_in_world_coordinates():
+    angle = np.radians(30)
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    flipped = rotation @ np.diag([1, 1, -1])  # left-handed grid: orientation must still come out right
+    for direction in (rotation, flipped):
+        surface = marching_cubes_surface(ball_label(direction=direction))
+        quality = surface_quality(surface)
+        assert quality.enclosed_volume_mm3 > 0
+        np.testing.assert_allclose(surface.vertices_mm.mean(axis=0), (5.0, -3.0, 2.0), atol=0.3)
+
+
+def test_a_structure_cut_by_the_scan_edge_is_still_closed():
+    label = ball_label()
+    cut = label.with_array(label.array.copy())
+    cut.array[: cut.array.shape[0] // 2] = 0
+    cut.array[cut.array.shape[0] // 2] = label.array[cut.array.shape[0] // 2]
+    edge = LabelMap(cut.array[cut.array.shape[0] // 2 :], label.spacing_mm, label.origin_mm, label.direction)
+    assert surface_quality(marching_cubes_surface(edge)).watertight
+
+
+def test_empty_label_is_an_explicit_error():
+    label = ball_label()
+    with pytest.raises(EmptyResultError, match="empty"):
+        marching_cubes_surface(label.with_array(np.zeros_like(label.array)))
+
+
+def test_smoothing_keeps_connectivity_and_lowers_roughness():
+    surface = marching_cubes_surface(ball_label())
+    smoothed = smooth_surface(surface, params=SmoothingParams(iterations=5))
+    assert np.array_equal(smoothed.faces, surface.faces)
+    radius_spread = [np.linalg.norm(s.vertices_mm - s.vertices_mm.mean(0), axis=1).std() for s in (surface, smoothed)]
+    assert radius_spread[1] < radius_spread[0]
+    assert surface_quality(smoothed).watertight
+
+
+@pytest.mark.parametrize("suffix", [".vtp", ".stl"])
+def test_surface_files_round_trip(tmp_path, suffix):
+    surface = marching_cubes_surface(ball_label())
+    path = write_surface(surface, tmp_path / f"s{suffix}")
+    back = read_surface(path)
+    assert back.faces.shape == surface.faces.shape
+    assert abs(surface_quality(back).enclosed_volume_mm3 - surface_quality(surface).enclosed_volume_mm3) < 1e-3
+    assert not list(tmp_path.glob(".*"))  # no temporary left behind
+
+
+def test_wrong_surface_suffix_is_refused(tmp_path):
+    with pytest.raises(InvalidInputError, match=".vtp or .stl"):
+        write_surface(marching_cubes_surface(ball_label()), tmp_path / "s.obj")
