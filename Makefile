@@ -17,7 +17,7 @@ $(BIN)/python:
 
 $(STAMP): $(BIN)/python pyproject.toml constraints.txt
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -c constraints.txt -e '.[service,test]'
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[service,test,benchmark]'
 	touch $(STAMP)
 
 install: system-packages $(STAMP)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import socket
+import uuid
 
 import pytest
 
@@ -30,10 +31,12 @@ def require_redis() -> None:
 
 
 def make_settings(data_dir, *, database_url: str = "", **overrides) -> Settings:
+    """Settings on ``data_dir`` with a queue of their own, so no other test's worker takes the work."""
     return Settings(
         data_dir=data_dir,
         database_url=database_url,
         broker_url=REDIS_URL,
+        queue=f"test-{uuid.uuid4().hex[:12]}",
         api_tokens=",".join(f"{tenant}:{token}" for tenant, token in TOKENS.items()),
         **overrides,
     )

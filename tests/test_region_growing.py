@@ -3,7 +3,8 @@ import pytest
 
 from ivccommon.errors import EmptyResultError, SeedError
 from ivccommon.imaging.volume import Volume
-from ivccommon.segmentation import RegionGrowingParams, region_growing
+from ivccommon.schemas import RegionGrowingParams
+from ivccommon.segmentation.region_growing import region_growing
 from tests.synthetic import tube_volume
 
 
@@ -31,8 +32,8 @@ def test_several_seeds_join_separate_tubes():
 
 def test_explicit_window_is_used(tube):
     volume, truth = tube
-    narrow = region_growing(volume, [(0.0, 0.0, 20.0)], params=RegionGrowingParams(lower_hu=170, upper_hu=400, boundary_voxels=0,
-                                                                                   fill_holes=False))
+    params = RegionGrowingParams(lower_hu=170, upper_hu=400, boundary_voxels=0, fill_holes=False)
+    narrow = region_growing(volume, [(0.0, 0.0, 20.0)], params=params)
     assert np.count_nonzero(narrow.array) < 0.9 * np.count_nonzero(truth)
 
 

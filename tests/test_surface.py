@@ -3,13 +3,15 @@ import pytest
 
 from ivccommon.errors import EmptyResultError, InvalidInputError
 from ivccommon.imaging.volume import LabelMap
+from ivccommon.schemas import SmoothingParams
 from ivccommon.surface.extraction import marching_cubes_surface
 from ivccommon.surface.mesh import read_surface, write_surface
 from ivccommon.surface.quality import surface_quality
-from ivccommon.surface.smoothing import SmoothingParams, smooth_surface
+from ivccommon.surface.smoothing import smooth_surface
 
 
-def ball_label(radius_mm=10.0, spacing=(0.87, 0.87, 1.5), centre=(5.0, -3.0, 2.0), direction=np.eye(3)):
+def ball_label(radius_mm=10.0, spacing=(0.87, 0.87, 1.5), centre=(5.0, -3.0, 2.0), direction=None):
+    direction = np.eye(3) if direction is None else direction
     shape_kji = tuple(int(np.ceil(2.6 * radius_mm / s)) for s in spacing[::-1])
     k, j, i = np.meshgrid(*[np.arange(n) for n in shape_kji], indexing="ij")
     offsets = np.stack([(i - shape_kji[2] / 2) * spacing[0], (j - shape_kji[1] / 2) * spacing[1],

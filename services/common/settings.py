@@ -18,6 +18,7 @@ class Settings(BaseSettings):
     data_dir: Path = Field(Path("var"), description="studies, artifacts and the SQLite file live here")
     database_url: str = Field("", description="SQLAlchemy URL; default: SQLite file in data_dir")
     broker_url: str = Field("redis://127.0.0.1:6379/0", description="Celery broker (Redis)")
+    queue: str = Field("ivc", min_length=1, description="Celery queue the API sends to and workers consume")
     api_tokens: str = Field(
         "", description="comma-separated tenant:token pairs, e.g. 'clinic-a:s3cret,clinic-b:0ther'"
     )

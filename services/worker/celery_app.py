@@ -18,6 +18,7 @@ STAGE_TASKS = {"segment": "ivc.segment", "surface": "ivc.surface"}
 def make_celery(settings: Settings) -> Celery:
     app = Celery("ivc", broker=settings.broker_url)
     app.conf.update(
+        task_default_queue=settings.queue,
         task_acks_late=True,
         task_reject_on_worker_lost=True,
         worker_prefetch_multiplier=1,

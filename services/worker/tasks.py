@@ -18,7 +18,8 @@ from sqlalchemy import select
 
 from ivccommon.errors import IvcError
 from ivccommon.imaging.io import read_label_map, read_volume, write_volume
-from ivccommon.pipeline import SegmentationRequest, build_surface, segment
+from ivccommon.pipeline import build_surface, segment
+from ivccommon.schemas import SegmentationRequest
 from ivccommon.storage import ArtifactStore
 from ivccommon.surface.mesh import write_surface
 from services.common.db import (
@@ -102,7 +103,10 @@ def run_stage(job_id: str, stage: str, work: Callable[[StageContext], None]) -> 
     """Run one stage of a job, recording state, progress and errors; never raises on bad input."""
     with Session.begin() as session:
         job = session.get(Job, job_id)
-        if job is None or job.state in FINISHED_STATES:
+        if job is None:
+            log.warning("job %s is not in this worker's database; check IVC_DATABASE_URL", job_id)
+            raise Ignore()
+        if job.state in FINISHED_STATES:
             raise Ignore()
         job.state, job.stage = JobState.running.value, stage
         job.progress = max(job.progress, job.stages.index(stage) / len(job.stages))

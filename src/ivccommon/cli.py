@@ -123,8 +123,8 @@ def _first_validation_message(error: ValueError) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from ivccommon.imaging.phantom import ANATOMIES, RESOLUTIONS
-    from ivccommon.segmentation import METHODS, RegionGrowingParams
-    from ivccommon.surface.smoothing import SmoothingParams
+    from ivccommon.pipeline import SEGMENTATION_METHODS
+    from ivccommon.schemas import RegionGrowingParams, SmoothingParams
 
     parser = argparse.ArgumentParser(
         prog="ivc", description="IVC filter planning stages. Coordinates are LPS millimetres.")
@@ -145,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     segment.add_argument("image", type=Path, help=".nrrd, .nii, .nii.gz or a DICOM series directory")
     segment.add_argument("--seed", type=parse_point, action="append", required=True, metavar="X,Y,Z",
                          help="seed point in mm (LPS), repeatable; e.g. --seed -25.5,10,-3")
-    segment.add_argument("--method", choices=list(METHODS), default="region-growing")
+    segment.add_argument("--method", choices=list(SEGMENTATION_METHODS), default="region-growing")
     segment.add_argument("--out", type=Path, required=True, help="label map to write (.nrrd)")
     add_model_options(segment, RegionGrowingParams)
 
@@ -195,8 +195,8 @@ def _phantom(args: argparse.Namespace) -> None:
 
 def _segment(args: argparse.Namespace) -> None:
     from ivccommon.imaging.io import read_volume, write_volume
-    from ivccommon.pipeline import SegmentationParams, segment
-    from ivccommon.segmentation import RegionGrowingParams
+    from ivccommon.pipeline import segment
+    from ivccommon.schemas import RegionGrowingParams, SegmentationParams
 
     if args.out.suffix.lower() != ".nrrd" and not args.out.name.lower().endswith((".nii", ".nii.gz")):
         raise InvalidInputError(f"--out must end in .nrrd, .nii or .nii.gz, got {args.out.name!r}")
@@ -213,9 +213,9 @@ def _segment(args: argparse.Namespace) -> None:
 
 def _surface(args: argparse.Namespace) -> None:
     from ivccommon.imaging.io import read_label_map
-    from ivccommon.pipeline import SurfaceParams, build_surface
+    from ivccommon.pipeline import build_surface
+    from ivccommon.schemas import SmoothingParams, SurfaceParams
     from ivccommon.surface.mesh import SURFACE_SUFFIXES, write_surface
-    from ivccommon.surface.smoothing import SmoothingParams
 
     if args.out.suffix.lower() not in SURFACE_SUFFIXES:
         raise InvalidInputError(f"--out must end in .vtp or .stl, got {args.out.name!r}")

@@ -1,8 +1,8 @@
 """Stage composition: which stages exist, their parameters, and how they chain.
 
-Each stage is a pure function of typed inputs (see the stage modules); this module only declares
-the request a caller fills in (CLI, API or a test) and runs stages in order, reporting progress.
-The Celery worker runs the same functions one task per stage.
+Each stage is a pure function of typed inputs (see the stage modules; their parameter models are
+in :mod:`ivccommon.schemas`); this module runs them in order, reporting progress. The Celery
+worker runs the same functions, one task per stage.
 """
 
 from __future__ import annotations
@@ -12,41 +12,19 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
-
-from pydantic import BaseModel, Field
 
 from ivccommon.imaging.volume import LabelMap, Volume
-from ivccommon.segmentation import METHODS, RegionGrowingParams
+from ivccommon.schemas import SegmentationParams, SurfaceParams, SurfaceQuality
+from ivccommon.segmentation.region_growing import region_growing
 from ivccommon.surface.extraction import marching_cubes_surface
 from ivccommon.surface.mesh import SurfaceMesh
-from ivccommon.surface.quality import SurfaceQuality, surface_quality
-from ivccommon.surface.smoothing import SmoothingParams, smooth_surface
+from ivccommon.surface.quality import surface_quality
+from ivccommon.surface.smoothing import smooth_surface
 
 ProgressCallback = Callable[[float, str], None]
 
-Point3 = tuple[float, float, float]
-
-
-class SegmentationParams(BaseModel):
-    """What to segment: seeds (LPS mm), the method and its parameters."""
-
-    seeds_mm: list[Point3] = Field(min_length=1, max_length=64, description="seed points, LPS mm")
-    method: Literal["region-growing"] = "region-growing"
-    region_growing: RegionGrowingParams = Field(default_factory=RegionGrowingParams)
-
-
-class SurfaceParams(BaseModel):
-    """How to turn a label map into a surface."""
-
-    smoothing: SmoothingParams = Field(default_factory=SmoothingParams)
-
-
-class SegmentationRequest(BaseModel):
-    """A segmentation job: segmentation, then the smoothed surface of the result."""
-
-    segmentation: SegmentationParams
-    surface: SurfaceParams = Field(default_factory=SurfaceParams)
+SEGMENTATION_METHODS = {"region-growing": region_growing}
+"""Segmentation methods by their CLI/API name."""
 
 
 @dataclass(frozen=True)
@@ -59,7 +37,7 @@ class SurfaceResult:
 
 def segment(volume: Volume, params: SegmentationParams, progress: ProgressCallback | None = None) -> LabelMap:
     """Run the requested segmentation method on ``volume``."""
-    method = METHODS[params.method]
+    method = SEGMENTATION_METHODS[params.method]
     return method(volume, params.seeds_mm, params=params.region_growing, progress=progress)
 
 

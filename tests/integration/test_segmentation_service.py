@@ -23,7 +23,16 @@ from ivccommon.surface.mesh import read_surface
 from ivccommon.surface.quality import surface_quality
 from services.api.main import create_app
 from services.common.db import Base
-from tests.service_support import POSTGRES_URL, REDIS_URL, TOKENS, auth, flush_broker, port_open, require_redis
+from tests.service_support import (
+    POSTGRES_URL,
+    REDIS_URL,
+    TOKENS,
+    auth,
+    flush_broker,
+    make_settings,
+    port_open,
+    require_redis,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -57,18 +66,17 @@ def service(request, tmp_path):
         engine = create_engine(database_url)
         Base.metadata.drop_all(engine)
         engine.dispose()
-    data_dir = tmp_path / "data"
+    settings = make_settings(tmp_path / "data", database_url=database_url)
     env = {
         **os.environ,
-        "IVC_DATA_DIR": str(data_dir),
+        "IVC_DATA_DIR": str(settings.data_dir),
         "IVC_DATABASE_URL": database_url,
         "IVC_BROKER_URL": REDIS_URL,
+        "IVC_QUEUE": settings.queue,
         "IVC_API_TOKENS": ",".join(f"{t}:{k}" for t, k in TOKENS.items()),
         "IVC_PROGRESS_INTERVAL_S": "0",
     }
-    from tests.service_support import make_settings
-
-    app = create_app(make_settings(data_dir, database_url=database_url))
+    app = create_app(settings)
     log = open(tmp_path / "worker.log", "w")  # noqa: SIM115 - closed below
     worker = subprocess.Popen(
         [sys.executable, "-m", "celery", "-A", "services.worker.tasks", "worker", "--concurrency", "1",

@@ -12,8 +12,8 @@ from starlette.concurrency import run_in_threadpool
 
 from ivccommon.errors import ImageReadError
 from ivccommon.imaging.io import probe_volume
-from ivccommon.pipeline import SegmentationRequest
-from ivccommon.segmentation.region_growing import seed_indices
+from ivccommon.schemas import SegmentationRequest
+from ivccommon.segmentation.seeds import seed_indices
 from services.api.deps import SessionDep, SettingsDep, TenantDep
 from services.api.routes.records import geometry_of, geometry_record, get_owned, job_public, study_public
 from services.api.schemas import ErrorPublic, JobPublic, StudyPublic

@@ -10,8 +10,8 @@ tissue. The region is therefore grown on by at most ``boundary_voxels`` voxels i
 brighter than the half-way level between the vessel mean and the tissue just outside it (the
 half-maximum rule for a blurred edge). Last, enclosed holes (noise dips in the lumen) are filled.
 
-Thresholding and connected components come from ``scipy.ndimage``; only the seed statistics and
-the checks that make the result trustworthy are written here.
+The flood fill comes from scikit-image and the morphology from ``scipy.ndimage``; only the seed
+statistics, the rim rule and the checks that make the result trustworthy are written here.
 """
 
 from __future__ import annotations
@@ -19,71 +19,18 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from pydantic import BaseModel, Field, model_validator
 from scipy import ndimage
+from skimage.morphology import flood
 
 from ivccommon.errors import EmptyResultError, SeedError
-from ivccommon.imaging.volume import LabelMap, Volume, VolumeGeometry
+from ivccommon.imaging.volume import LabelMap, Volume
+from ivccommon.schemas import RegionGrowingParams
+from ivccommon.segmentation.seeds import seed_indices
 
 ProgressCallback = Callable[[float, str], None]
 
 AIR_HU = -500.0
 """Mean seed-neighbourhood intensity (HU) below which a seed is taken to lie in air or lung."""
-
-
-class RegionGrowingParams(BaseModel):
-    """Parameters of :func:`region_growing` (HU for intensities, mm for lengths)."""
-
-    window_sigma: float = Field(2.5, gt=0, le=10, description="half-width of the window in seed std devs")
-    neighbourhood_radius_mm: float = Field(2.0, gt=0, le=20, description="radius of the seed sample, mm")
-    lower_hu: float | None = Field(None, description="explicit lower bound (HU); overrides the adaptive one")
-    upper_hu: float | None = Field(None, description="explicit upper bound (HU); overrides the adaptive one")
-    connectivity: int = Field(6, description="6 (faces) or 26 (faces, edges, corners)")
-    fill_holes: bool = Field(True, description="fill cavities enclosed by the region")
-    boundary_voxels: int = Field(1, ge=0, le=10, description="partial-volume rim growth, voxels (0: none)")
-    boundary_level: float = Field(
-        0.5, gt=0, lt=1, description="rim threshold as a fraction from the tissue to the vessel mean"
-    )
-    max_volume_fraction: float = Field(
-        0.3, gt=0, le=1, description="refuse a region larger than this fraction of the volume (a leak)"
-    )
-    min_voxels: int = Field(20, ge=1, description="refuse a region smaller than this")
-
-    @model_validator(mode="after")
-    def _check(self) -> RegionGrowingParams:
-        if self.connectivity not in (6, 26):
-            raise ValueError("connectivity must be 6 or 26")
-        if self.lower_hu is not None and self.upper_hu is not None and self.lower_hu >= self.upper_hu:
-            raise ValueError("lower_hu must be below upper_hu")
-        return self
-
-
-def seed_indices(volume: Volume | VolumeGeometry, seeds_mm: Sequence[Sequence[float]]) -> np.ndarray:
-    """Voxel indices (k, j, i) of seed points given in LPS mm; shape (n, 3), int.
-
-    Only the grid is needed, so the API checks seeds against a study's geometry without its voxels.
-
-    Raises
-    ------
-    SeedError
-        If there is no seed or a seed lies outside the volume.
-    """
-    if len(seeds_mm) == 0:
-        raise SeedError("at least one seed point (x, y, z in mm, LPS) is needed")
-    rows = []
-    for seed in seeds_mm:
-        point = np.asarray(seed, dtype=float)
-        if point.shape != (3,) or not np.all(np.isfinite(point)):
-            raise SeedError(f"a seed must be three finite numbers in mm, got {list(seed)}")
-        index = volume.world_to_index(point)
-        if not volume.contains_index(index):
-            low, high = volume.bounds_mm()
-            raise SeedError(
-                f"seed {_fmt(point)} mm lies outside the volume, which spans {_fmt(low)} to {_fmt(high)} mm (LPS)"
-            )
-        i, j, k = np.rint(index).astype(int)
-        rows.append((k, j, i))
-    return np.asarray(rows, dtype=int)
 
 
 def seed_window(volume: Volume, seeds_kji: np.ndarray, params: RegionGrowingParams) -> tuple[float, float, float]:
@@ -164,18 +111,21 @@ def region_growing(
                 f"the voxel at a seed ({value:.0f}) is outside the window {lower:.0f}..{upper:.0f}; "
                 "move the seed to the vessel's centre or give explicit bounds"
             )
+    region = np.zeros(volume.array.shape, dtype=bool)
+    window_bytes = in_window.view(np.uint8)
+    flood_connectivity = 1 if params.connectivity == 6 else 3
+    for seed in seeds:
+        if not region[tuple(seed)]:
+            region |= flood(window_bytes, tuple(int(v) for v in seed), connectivity=flood_connectivity)
+    del in_window, window_bytes
+    report(0.6, "connected region found")
     structure = ndimage.generate_binary_structure(3, 1 if params.connectivity == 6 else 3)
-    components, _ = ndimage.label(in_window, structure=structure)
-    del in_window
-    report(0.6, "connected components")
-    wanted = np.unique(components[tuple(seeds.T)])
-    region = np.isin(components, wanted)
-    del components
+    box = _bounding_box(region, margin=params.boundary_voxels + 3)
     if params.boundary_voxels:
-        _grow_rim(volume.array, region, vessel_mean, upper, params, structure)
+        _grow_rim(volume.array[box], region[box], vessel_mean, upper, params, structure)
         report(0.8, "partial-volume rim added")
     if params.fill_holes:
-        region = ndimage.binary_fill_holes(region)
+        region[box] = ndimage.binary_fill_holes(region[box])
     report(0.9, "holes filled")
 
     count = int(np.count_nonzero(region))
@@ -192,15 +142,20 @@ def region_growing(
     return LabelMap(region.astype(np.uint8), volume.spacing_mm, volume.origin_mm, volume.direction)
 
 
-def _grow_rim(array: np.ndarray, region: np.ndarray, vessel_mean: float, upper: float,
-              params: RegionGrowingParams, structure: np.ndarray) -> None:
-    """Add, in place, rim voxels above the half-way level between tissue and vessel (see module doc)."""
-    margin = params.boundary_voxels + 3
-    occupied = np.argwhere(region)
+def _bounding_box(mask: np.ndarray, *, margin: int) -> tuple[slice, slice, slice]:
+    """Slices of the box around the non-zero voxels of ``mask``, widened by ``margin`` voxels."""
+    occupied = np.argwhere(mask)
     low = np.maximum(occupied.min(axis=0) - margin, 0)
-    high = np.minimum(occupied.max(axis=0) + margin + 1, region.shape)
-    window = tuple(slice(a, b) for a, b in zip(low, high, strict=True))
-    core, values = region[window], array[window]
+    high = np.minimum(occupied.max(axis=0) + margin + 1, mask.shape)
+    return tuple(slice(a, b) for a, b in zip(low, high, strict=True))
+
+
+def _grow_rim(values: np.ndarray, core: np.ndarray, vessel_mean: float, upper: float,
+              params: RegionGrowingParams, structure: np.ndarray) -> None:
+    """Add to ``core``, in place, rim voxels above the half-way level between tissue and vessel.
+
+    ``values`` and ``core`` are views of the same box, at least 3 voxels wider than the region.
+    """
     near = ndimage.binary_dilation(core, structure, iterations=1)
     outside = ndimage.binary_dilation(core, structure, iterations=3) & ~near
     if not outside.any():
@@ -213,7 +168,3 @@ def _grow_rim(array: np.ndarray, region: np.ndarray, vessel_mean: float, upper: 
         if not added.any():
             break
         core |= added
-
-
-def _fmt(point: np.ndarray) -> str:
-    return "(" + ", ".join(f"{v:.1f}" for v in point) + ")"

@@ -4,29 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pymeshlab
-from pydantic import BaseModel, Field
 
+from ivccommon.schemas import SurfaceQuality
 from ivccommon.surface.extraction import signed_volume_mm3
 from ivccommon.surface.mesh import SurfaceMesh
-
-
-class SurfaceQuality(BaseModel):
-    """What a user checks before trusting a surface (lengths mm, areas mm², volumes mm³)."""
-
-    watertight: bool = Field(description="no boundary edge and every edge shared by exactly two triangles")
-    manifold: bool = Field(description="edge- and vertex-manifold")
-    boundary_edges: int
-    non_manifold_edges: int
-    non_manifold_vertices: int
-    connected_components: int
-    self_intersecting_triangles: int
-    enclosed_volume_mm3: float = Field(description="divergence-theorem volume; meaningful when watertight")
-    area_mm2: float
-    triangle_count: int
-    vertex_count: int
-    min_angle_deg: float = Field(description="smallest interior angle of any triangle")
-    mean_edge_length_mm: float
-    patches: dict[str, int] = Field(description="triangle count per named patch")
 
 
 def surface_quality(surface: SurfaceMesh) -> SurfaceQuality:

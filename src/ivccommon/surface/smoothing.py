@@ -12,25 +12,13 @@ it within 0.5% after 30 passes. Connectivity and patches are unchanged: only ver
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Literal
 
 import numpy as np
 import pymeshlab
 import trimesh
-from pydantic import BaseModel, Field
 
+from ivccommon.schemas import SmoothingParams
 from ivccommon.surface.mesh import SurfaceMesh
-
-SmoothingMethod = Literal["hc-laplacian", "laplacian", "taubin"]
-
-
-class SmoothingParams(BaseModel):
-    """Parameters of :func:`smooth_surface`."""
-
-    method: SmoothingMethod = Field("hc-laplacian", description="smoothing filter")
-    iterations: int = Field(10, ge=0, le=500, description="number of smoothing passes")
-    hc_alpha: float = Field(0.1, ge=0, le=1, description="HC: pull towards the input surface (0 to 1)")
-    hc_beta: float = Field(0.5, ge=0, le=1, description="HC: share of a vertex's own correction (0 to 1)")
 
 
 def _hc_laplacian(surface: SurfaceMesh, params: SmoothingParams) -> np.ndarray:
