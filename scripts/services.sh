@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Start Redis (loopback) and PostgreSQL where they are not answering; create the test database.
+# Start Redis (loopback) and PostgreSQL where they are not answering. Tests make their own scratch
+# databases on the PostgreSQL server (as user postgres, trust auth on loopback).
 set -euo pipefail
 if ! redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null 2>&1; then
   echo "starting redis on 127.0.0.1:6379"
@@ -18,10 +19,10 @@ if ! pg_isready -q -h 127.0.0.1 -p 5432 2>/dev/null; then
     for _ in $(seq 100); do pg_isready -q -h 127.0.0.1 -p 5432 && break; sleep 0.2; done
   fi
 fi
-if pg_isready -q -h 127.0.0.1 -p 5432 2>/dev/null; then
-  if ! psql -h 127.0.0.1 -U postgres -tAc "SELECT 1 FROM pg_database WHERE datname='ivc_test'" 2>/dev/null | grep -q 1; then
-    su postgres -c "psql -qc 'CREATE DATABASE ivc_test'" 2>/dev/null \
-      || psql -h 127.0.0.1 -U postgres -qc 'CREATE DATABASE ivc_test' 2>/dev/null \
-      || echo "could not create database ivc_test" >&2
+if pg_isready -q -h 127.0.0.1 -p 5432 2>/dev/null && id postgres >/dev/null 2>&1; then
+  # The tests log in as ivc_test (password ivc_test, may create databases): this works with
+  # Debian's default password authentication on loopback as well as with trust.
+  if ! su postgres -c "psql -qtAc \"SELECT 1 FROM pg_roles WHERE rolname = 'ivc_test'\"" | grep -q 1; then
+    su postgres -c "psql -qc \"CREATE ROLE ivc_test LOGIN CREATEDB PASSWORD 'ivc_test'\""
   fi
 fi

@@ -12,17 +12,17 @@ from fastapi.testclient import TestClient
 
 from ivccommon.imaging.io import write_dicom_series, write_volume
 from services.api.main import create_app
-from tests.service_support import auth, flush_broker, make_settings, require_redis
+from tests.service_support import auth, drop_queue, make_settings, require_redis
 from tests.synthetic import tube_volume, write_tube_dicom
 
 
 @pytest.fixture
 def client(tmp_path):
     require_redis()
-    flush_broker()
-    app = create_app(make_settings(tmp_path / "data", max_upload_bytes=3_000_000))
-    with TestClient(app) as test_client:
+    settings = make_settings(tmp_path / "data", max_upload_bytes=3_000_000)
+    with TestClient(create_app(settings)) as test_client:
         yield test_client
+    drop_queue(settings)
 
 
 def files_of(paths, content_type="application/dicom"):

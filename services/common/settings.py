@@ -24,13 +24,27 @@ class Settings(BaseSettings):
     )
     max_upload_bytes: int = Field(4 << 30, gt=0, description="largest accepted upload body, bytes")
     max_upload_files: int = Field(5000, gt=0, description="most files in one upload (after unzipping)")
-    stage_time_limit_s: int = Field(3600, gt=0, description="hard time limit of one stage task, s")
+    stage_time_limits_s: dict[str, int] = Field(
+        default_factory=lambda: {"segment": 1800, "surface": 1800},
+        description='hard time limit of each stage task, s (JSON, e.g. {"segment": 1800, "surface": 1800})',
+    )
     progress_interval_s: float = Field(0.5, ge=0, description="least time between progress writes, s")
 
     @field_validator("data_dir")
     @classmethod
     def _absolute(cls, value: Path) -> Path:
         return value.expanduser().resolve()
+
+    @field_validator("stage_time_limits_s")
+    @classmethod
+    def _positive_limits(cls, value: dict[str, int]) -> dict[str, int]:
+        if not value or min(value.values()) <= 0:
+            raise ValueError("every stage time limit must be a positive number of seconds")
+        return value
+
+    def stage_time_limit_s(self, stage: str) -> int:
+        """The hard time limit (s) of ``stage``; the longest one for a stage not listed."""
+        return self.stage_time_limits_s.get(stage, max(self.stage_time_limits_s.values()))
 
     @property
     def sqlalchemy_url(self) -> str:

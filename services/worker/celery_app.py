@@ -1,8 +1,9 @@
 """The Celery application: Redis broker, durable-job settings, one queue.
 
 Job state lives in SQL (``services.common.db``); Celery results are not kept. Tasks acknowledge
-late and workers prefetch one message, so a task whose worker dies is delivered again; Redis's
-visibility timeout is set longer than the longest stage so a slow task is not handed out twice.
+late and workers prefetch one message, so a task whose worker dies is delivered again; each stage
+has its own time limit, and Redis's visibility timeout is twice the longest of them so a slow task
+is not handed out twice.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ STAGE_TASKS = {"segment": "ivc.segment", "surface": "ivc.surface"}
 
 
 def make_celery(settings: Settings) -> Celery:
+    longest = max(settings.stage_time_limit_s(stage) for stage in STAGE_TASKS)
     app = Celery("ivc", broker=settings.broker_url)
     app.conf.update(
         task_default_queue=settings.queue,
@@ -25,9 +27,12 @@ def make_celery(settings: Settings) -> Celery:
         task_ignore_result=True,
         task_serializer="json",
         accept_content=["json"],
-        task_time_limit=settings.stage_time_limit_s,
-        task_soft_time_limit=max(1, settings.stage_time_limit_s - 30),
-        broker_transport_options={"visibility_timeout": 2 * settings.stage_time_limit_s},
+        task_annotations={
+            name: {"time_limit": settings.stage_time_limit_s(stage),
+                   "soft_time_limit": max(1, settings.stage_time_limit_s(stage) - 30)}
+            for stage, name in STAGE_TASKS.items()
+        },
+        broker_transport_options={"visibility_timeout": 2 * longest},
         broker_connection_retry_on_startup=True,
         worker_hijack_root_logger=False,
         worker_send_task_events=False,

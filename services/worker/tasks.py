@@ -124,7 +124,7 @@ def run_stage(job_id: str, stage: str, work: Callable[[StageContext], None]) -> 
             raise Ignore() from None
         except SoftTimeLimitExceeded:
             _finish(job_id, JobState.failed, error=f"{stage}: exceeded the time limit of "
-                    f"{settings.stage_time_limit_s} s")
+                    f"{settings.stage_time_limit_s(stage)} s")
             raise Ignore() from None
         except Exception as error:  # a bug, not bad input: keep the worker alive, tell the user
             log.exception("job %s: stage %s failed", job_id, stage)

@@ -12,26 +12,25 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import create_engine
 
 from ivccommon.imaging.phantom import make_phantom, write_phantom
 from ivccommon.surface.mesh import read_surface
 from ivccommon.surface.quality import surface_quality
 from services.api.main import create_app
-from services.common.db import Base
 from tests.service_support import (
-    POSTGRES_URL,
     REDIS_URL,
     TOKENS,
     auth,
-    flush_broker,
+    drop_queue,
     make_settings,
     port_open,
     require_redis,
+    scratch_postgres_database,
 )
 
 pytestmark = pytest.mark.integration
@@ -40,12 +39,22 @@ ROOT = Path(__file__).resolve().parents[2]
 JOB_TIMEOUT_S = 300
 
 
-def database_urls() -> list:
+def database_kinds() -> list:
     return [
-        pytest.param("", id="sqlite"),
-        pytest.param(POSTGRES_URL, id="postgresql", marks=pytest.mark.skipif(
+        pytest.param("sqlite", id="sqlite"),
+        pytest.param("postgresql", id="postgresql", marks=pytest.mark.skipif(
             not port_open("127.0.0.1", 5432), reason="PostgreSQL is not running on 127.0.0.1:5432")),
     ]
+
+
+@pytest.fixture(params=database_kinds())
+def database_url(request) -> Iterator[str]:
+    """'' (SQLite in the data directory) or a scratch PostgreSQL database."""
+    if request.param == "sqlite":
+        yield ""
+    else:
+        with scratch_postgres_database() as url:
+            yield url
 
 
 @pytest.fixture(scope="module")
@@ -56,16 +65,10 @@ def phantom_series(tmp_path_factory):
     return phantom, sorted(Path(paths["ct"]).iterdir())
 
 
-@pytest.fixture(params=database_urls())
-def service(request, tmp_path):
+@pytest.fixture
+def service(database_url, tmp_path):
     """(test client, worker process) sharing a data directory, a database and Redis."""
     require_redis()
-    flush_broker()
-    database_url = request.param
-    if database_url:
-        engine = create_engine(database_url)
-        Base.metadata.drop_all(engine)
-        engine.dispose()
     settings = make_settings(tmp_path / "data", database_url=database_url)
     env = {
         **os.environ,
@@ -94,6 +97,7 @@ def service(request, tmp_path):
         except subprocess.TimeoutExpired:
             worker.kill()
         log.close()
+        drop_queue(settings)
 
 
 def wait_for(client, job_id: str, worker) -> dict:
@@ -170,6 +174,15 @@ def test_bad_voxel_data_fails_the_job_and_the_worker_lives_on(service, phantom_s
     job = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
     assert job["state"] == "failed"
     assert job["error"].startswith("segment: could not read the voxel data"), job["error"]
+
+    air = phantom.ct.with_array(phantom.ct.array.copy())
+    air.array[:, :, :20] = -1000  # an air gap at the right edge of the scan
+    write_volume(air, tmp_path / "air.nrrd")
+    files = [("files", ("air.nrrd", (tmp_path / "air.nrrd").read_bytes(), "application/octet-stream"))]
+    air_study = client.post("/v1/studies", files=files, headers=auth()).json()
+    seed_in_air = air.index_to_world([5, 60, 50]).tolist()
+    failed = wait_for(client, segment(client, air_study["id"], seed_in_air)["id"], worker)
+    assert failed["state"] == "failed" and "lies in air" in failed["error"], failed
     good = upload(client, slices)
     after = wait_for(client, segment(client, good["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
     assert after["state"] == "succeeded", worker_log.read_text()[-3000:]

@@ -1,0 +1,22 @@
+"""The Celery settings that make jobs durable, checked on the app the worker and API build."""
+
+from services.common.settings import Settings
+from services.worker.celery_app import STAGE_TASKS, make_celery
+
+
+def test_durable_delivery_settings(tmp_path):
+    settings = Settings(data_dir=tmp_path, stage_time_limits_s={"segment": 600, "surface": 120})
+    conf = make_celery(settings).conf
+    assert conf.task_acks_late and conf.task_reject_on_worker_lost
+    assert conf.worker_prefetch_multiplier == 1
+    assert conf.broker_transport_options["visibility_timeout"] > 600
+    assert conf.task_annotations[STAGE_TASKS["segment"]]["time_limit"] == 600
+    assert conf.task_annotations[STAGE_TASKS["surface"]]["time_limit"] == 120
+    assert conf.task_annotations[STAGE_TASKS["surface"]]["soft_time_limit"] < 120
+    assert conf.task_default_queue == settings.queue
+
+
+def test_tokens_are_kept_only_as_hashes(tmp_path):
+    settings = Settings(data_dir=tmp_path, api_tokens="clinic-a:secret-token-1,clinic-b:secret-token-2")
+    assert set(settings.token_tenants.values()) == {"clinic-a", "clinic-b"}
+    assert all("secret" not in digest for digest in settings.token_tenants)
