@@ -22,7 +22,8 @@ fi
 if pg_isready -q -h 127.0.0.1 -p 5432 2>/dev/null && id postgres >/dev/null 2>&1; then
   # The tests log in as ivc_test (password ivc_test, may create databases): this works with
   # Debian's default password authentication on loopback as well as with trust.
-  if ! su postgres -c "psql -qtAc \"SELECT 1 FROM pg_roles WHERE rolname = 'ivc_test'\"" | grep -q 1; then
-    su postgres -c "psql -qc \"CREATE ROLE ivc_test LOGIN CREATEDB PASSWORD 'ivc_test'\""
+  as_postgres() { (cd / && su postgres -c "psql -qtAc \"$1\""); }
+  if ! as_postgres "SELECT 1 FROM pg_roles WHERE rolname = 'ivc_test'" | grep -q 1; then
+    as_postgres "CREATE ROLE ivc_test LOGIN CREATEDB PASSWORD 'ivc_test'"
   fi
 fi

@@ -30,6 +30,8 @@ def test_phantom_segment_surface_from_the_command_line(tmp_path, capsys):
     assert main(["surface", str(label_path), "--out", str(surface_path), "--smoothing-iterations", "5"]) == 0
     quality = json.loads((tmp_path / "surface.json").read_text())
     assert quality["watertight"] and quality["triangle_count"] > 1000
+    for picture in (tmp_path / "label.png", tmp_path / "surface.png"):
+        assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.parametrize(

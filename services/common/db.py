@@ -73,6 +73,7 @@ class Job(Base):
     kind: Mapped[str] = mapped_column(String(32))
     state: Mapped[str] = mapped_column(String(16), default=JobState.queued.value)
     stage: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    stage_attempts: Mapped[int] = mapped_column(Integer, default=0)
     stages: Mapped[list[Any]] = mapped_column(JSON)
     progress: Mapped[float] = mapped_column(Float, default=0.0)
     message: Mapped[str | None] = mapped_column(Text, nullable=True)

@@ -62,6 +62,11 @@ class Settings(BaseSettings):
     def upload_dir(self) -> Path:
         return self.data_dir / "uploads"
 
+    @property
+    def scratch_dir(self) -> Path:
+        """Where worker stages write files before they are stored as artifacts."""
+        return self.data_dir / "scratch"
+
     @cached_property
     def token_tenants(self) -> dict[str, str]:
         """SHA-256 of each token → its tenant (tokens themselves are not kept)."""
@@ -74,5 +79,5 @@ class Settings(BaseSettings):
         return mapping
 
     def ensure_dirs(self) -> None:
-        for directory in (self.data_dir, self.artifact_dir, self.study_dir, self.upload_dir):
+        for directory in (self.data_dir, self.artifact_dir, self.study_dir, self.upload_dir, self.scratch_dir):
             directory.mkdir(parents=True, exist_ok=True)

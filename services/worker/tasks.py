@@ -19,6 +19,7 @@ from sqlalchemy import select
 from ivccommon.errors import IvcError
 from ivccommon.imaging.io import read_label_map, read_volume, write_volume
 from ivccommon.pipeline import build_surface, segment
+from ivccommon.report.figures import segmentation_figure, surface_figure
 from ivccommon.schemas import SegmentationRequest
 from ivccommon.storage import ArtifactStore
 from ivccommon.surface.mesh import write_surface
@@ -36,6 +37,9 @@ from services.common.settings import Settings
 from services.worker.celery_app import STAGE_TASKS, make_celery
 
 log = logging.getLogger("ivc.worker")
+
+MAX_STAGE_ATTEMPTS = 3
+"""Deliveries of one stage before the job fails: a stage that kills its process is not retried forever."""
 
 settings = Settings()
 settings.ensure_dirs()
@@ -99,21 +103,34 @@ class StageContext:
             session.add(record)
 
 
-def run_stage(job_id: str, stage: str, work: Callable[[StageContext], None]) -> None:
-    """Run one stage of a job, recording state, progress and errors; never raises on bad input."""
+def _start(job_id: str, stage: str) -> Job | None:
+    """Mark the job running in ``stage`` and commit; None when there is nothing to run."""
     with Session.begin() as session:
         job = session.get(Job, job_id)
         if job is None:
             log.warning("job %s is not in this worker's database; check IVC_DATABASE_URL", job_id)
-            raise Ignore()
+            return None
         if job.state in FINISHED_STATES:
-            raise Ignore()
+            return None
+        redelivered = job.state == JobState.running and job.stage == stage
+        job.stage_attempts = job.stage_attempts + 1 if redelivered else 1
+        if job.stage_attempts > MAX_STAGE_ATTEMPTS:
+            job.state, job.finished_at = JobState.failed.value, utcnow()
+            job.error = f"{stage}: the worker process died {MAX_STAGE_ATTEMPTS} times running this stage"
+            return None
         job.state, job.stage = JobState.running.value, stage
         job.progress = max(job.progress, job.stages.index(stage) / len(job.stages))
         job.message = f"{stage}: started"
-        context_job = job
-    with tempfile.TemporaryDirectory(dir=settings.data_dir / "uploads", prefix=f"{stage}-") as workdir:
-        context = StageContext(context_job, stage, Path(workdir))
+        return job
+
+
+def run_stage(job_id: str, stage: str, work: Callable[[StageContext], None]) -> None:
+    """Run one stage of a job, recording state, progress and errors; never raises on bad input."""
+    job = _start(job_id, stage)
+    if job is None:
+        raise Ignore()
+    with tempfile.TemporaryDirectory(dir=settings.scratch_dir, prefix=f"{stage}-") as workdir:
+        context = StageContext(job, stage, Path(workdir))
         try:
             work(context)
         except JobCancelled:
@@ -154,6 +171,8 @@ def _segment(context: StageContext) -> None:
     label = segment(volume, params, progress=lambda f, m: context.progress(0.2 + 0.7 * f, m))
     path = write_volume(label, context.workdir / "label.nrrd")
     context.save(path, kind="label", media_type="application/x-nrrd", parameters=params.model_dump())
+    picture = segmentation_figure(volume, label, context.workdir / "segmentation.png", point_mm=params.seeds_mm[0])
+    context.save(picture, kind="figure", media_type="image/png", parameters=params.model_dump())
 
 
 def _surface(context: StageContext) -> None:
@@ -167,6 +186,8 @@ def _surface(context: StageContext) -> None:
     quality = context.workdir / "surface.json"
     quality.write_text(result.quality.model_dump_json(indent=2))
     context.save(quality, kind="surface-quality", media_type="application/json", parameters=parameters)
+    picture = surface_figure(result.surface, context.workdir / "surface.png")
+    context.save(picture, kind="figure", media_type="image/png", parameters=parameters)
 
 
 @celery.task(name=STAGE_TASKS["segment"])

@@ -141,7 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     phantom.add_argument("--random-seed", type=int, default=0)
 
     segment = commands.add_parser("segment", help="segment the vein from seed points",
-                                  description="Segment the IVC and its tributaries into a label map.")
+                                  description="Segment the IVC and its tributaries into a label map; "
+                                  "writes LABEL.png with slices through the first seed.")
     segment.add_argument("image", type=Path, help=".nrrd, .nii, .nii.gz or a DICOM series directory")
     segment.add_argument("--seed", type=parse_point, action="append", required=True, metavar="X,Y,Z",
                          help="seed point in mm (LPS), repeatable; e.g. --seed -25.5,10,-3")
@@ -150,7 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_model_options(segment, RegionGrowingParams)
 
     surface = commands.add_parser("surface", help="smoothed marching-cubes surface of a label map",
-                                  description="Surface of a label map; writes SURFACE.json with quality.")
+                                  description="Surface of a label map; writes SURFACE.json with quality "
+                                  "and SURFACE.png with two views.")
     surface.add_argument("label", type=Path, help="label map (.nrrd, .nii, .nii.gz)")
     surface.add_argument("--out", type=Path, required=True, help="surface to write (.vtp or .stl)")
     add_model_options(surface, SmoothingParams, prefix="smoothing")
@@ -196,6 +198,7 @@ def _phantom(args: argparse.Namespace) -> None:
 def _segment(args: argparse.Namespace) -> None:
     from ivccommon.imaging.io import read_volume, write_volume
     from ivccommon.pipeline import segment
+    from ivccommon.report.figures import segmentation_figure
     from ivccommon.schemas import RegionGrowingParams, SegmentationParams
 
     if args.out.suffix.lower() != ".nrrd" and not args.out.name.lower().endswith((".nii", ".nii.gz")):
@@ -207,13 +210,16 @@ def _segment(args: argparse.Namespace) -> None:
     volume = read_volume(args.image)
     label = segment(volume, params, progress=lambda f, m: progress(0.1 + 0.85 * f, m))
     write_volume(label, args.out)
+    picture = segmentation_figure(volume, label, _sibling(args.out, ".png"), point_mm=args.seed[0])
     progress.done(f"{label.foreground_volume_mm3:.0f} mm³")
     print(args.out)
+    print(picture)
 
 
 def _surface(args: argparse.Namespace) -> None:
     from ivccommon.imaging.io import read_label_map
     from ivccommon.pipeline import build_surface
+    from ivccommon.report.figures import surface_figure
     from ivccommon.schemas import SmoothingParams, SurfaceParams
     from ivccommon.surface.mesh import SURFACE_SUFFIXES, write_surface
 
@@ -227,9 +233,16 @@ def _surface(args: argparse.Namespace) -> None:
     write_surface(result.surface, args.out)
     quality_path = args.out.with_suffix(".json")
     quality_path.write_text(result.quality.model_dump_json(indent=2))
+    picture = surface_figure(result.surface, args.out.with_suffix(".png"))
     progress.done(f"{result.quality.triangle_count} triangles")
-    print(args.out)
-    print(quality_path)
+    for path in (args.out, quality_path, picture):
+        print(path)
+
+
+def _sibling(path: Path, suffix: str) -> Path:
+    """``LABEL.nrrd`` or ``LABEL.nii.gz`` → ``LABEL<suffix>`` beside it."""
+    name = path.name[: -len(".nii.gz")] if path.name.lower().endswith(".nii.gz") else path.stem
+    return path.with_name(name + suffix)
 
 
 def _demo(args: argparse.Namespace) -> None:

@@ -57,10 +57,12 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCal
     """Every stage that exists, in process, on a built-in phantom; returns a summary with timings.
 
     Writes under ``out_dir``: the phantom (``dicom/``, ``truth.nrrd``, ``phantom.json``),
-    ``label.nrrd``, ``surface.vtp``, ``surface.stl``, ``surface.json`` and ``summary.json``.
+    ``label.nrrd``, ``segmentation.png``, ``surface.vtp``, ``surface.stl``, ``surface.json``,
+    ``surface.png`` and ``summary.json``.
     """
     from ivccommon.imaging.io import read_volume, write_volume
     from ivccommon.imaging.phantom import make_phantom, write_phantom
+    from ivccommon.report.figures import segmentation_figure, surface_figure
     from ivccommon.surface.mesh import write_surface
 
     report = progress or (lambda fraction, message: None)
@@ -85,6 +87,7 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCal
     label = segment(volume, SegmentationParams(seeds_mm=seeds), progress=lambda f, m: report(0.3 + 0.3 * f, m))
     timed("segment", start)
     write_volume(label, out_dir / "label.nrrd")
+    segmentation_figure(volume, label, out_dir / "segmentation.png", point_mm=seeds[0])
 
     start = time.perf_counter()
     result = build_surface(label, SurfaceParams(), progress=lambda f, m: report(0.6 + 0.35 * f, m))
@@ -92,6 +95,7 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCal
     for suffix in (".vtp", ".stl"):
         write_surface(result.surface, out_dir / f"surface{suffix}")
     (out_dir / "surface.json").write_text(result.quality.model_dump_json(indent=2))
+    surface_figure(result.surface, out_dir / "surface.png", title=f"{anatomy} phantom, vessel surface")
 
     truth_mm3 = phantom.truth.foreground_volume_mm3
     summary = {
@@ -105,8 +109,8 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCal
         "triangles": result.quality.triangle_count,
         "seconds": seconds,
         "outputs": {name: str(out_dir / name) for name in
-                    ("dicom", "truth.nrrd", "phantom.json", "label.nrrd", "surface.vtp", "surface.stl",
-                     "surface.json")},
+                    ("dicom", "truth.nrrd", "phantom.json", "label.nrrd", "segmentation.png", "surface.vtp",
+                     "surface.stl", "surface.json", "surface.png")},
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     report(1.0, "done")

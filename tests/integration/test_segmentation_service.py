@@ -136,7 +136,10 @@ def test_dicom_upload_to_watertight_surface(service, phantom_series, tmp_path):
     assert job["state"] == "succeeded", (job, worker_log.read_text()[-3000:])
     assert job["progress"] == 1.0
     artifacts = {a["filename"]: a for a in job["artifacts"]}
-    assert set(artifacts) == {"label.nrrd", "surface.vtp", "surface.stl", "surface.json"}
+    assert set(artifacts) == {"label.nrrd", "segmentation.png", "surface.vtp", "surface.stl", "surface.json",
+                              "surface.png"}
+    picture = client.get(artifacts["surface.png"]["url"], headers=auth())
+    assert picture.headers["content-type"] == "image/png" and picture.content[:8] == b"\x89PNG\r\n\x1a\n"
 
     vtp = artifacts["surface.vtp"]
     head = client.get(vtp["url"], headers={**auth(), "Range": "bytes=0-99"})

@@ -1,0 +1,109 @@
+"""Pictures of stage results (PNG, matplotlib's Agg backend, no display needed).
+
+- :func:`segmentation_figure`: axial, coronal and sagittal CT slices through a point with the
+  label's outline, so a reader sees at a glance whether the vein was followed or leaked.
+- :func:`surface_figure`: the surface from the front and from the patient's right, shaded, drawn
+  as depth-sorted triangles (an orthographic painter's algorithm; VTK's renderer would need an
+  OpenGL context, which servers and CI machines lack).
+
+Views follow the radiological convention: the patient's right is on the left of the picture.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import PolyCollection  # noqa: E402
+
+from ivccommon.imaging.volume import LabelMap, Volume  # noqa: E402
+from ivccommon.surface.mesh import SurfaceMesh  # noqa: E402
+
+CT_WINDOW_HU = (-160.0, 440.0)
+"""Display window (HU) that separates contrast-filled veins from soft tissue and bone."""
+
+
+def segmentation_figure(volume: Volume, label: LabelMap, path: str | Path, *,
+                        point_mm: np.ndarray | None = None, title: str = "") -> Path:
+    """Write a PNG of three orthogonal slices through ``point_mm`` (default: the label's centroid).
+
+    The slices are those of the voxel grid (axial, coronal and sagittal for an axial scan), drawn
+    with their true aspect ratio in mm; the label's outline is drawn in red.
+    """
+    if point_mm is None:
+        occupied = np.argwhere(label.array > 0)
+        centre_kji = occupied.mean(axis=0) if len(occupied) else np.asarray(label.array.shape) / 2
+        point_mm = label.index_to_world(centre_kji[::-1])
+    i, j, k = np.clip(np.rint(volume.world_to_index(point_mm)).astype(int), 0,
+                      np.asarray(volume.shape_ijk) - 1)
+    di, dj, dk = volume.spacing_mm
+    ni, nj, nk = volume.shape_ijk
+    views = (
+        (f"axial (k = {k})", volume.array[k], label.array[k], (0, ni * di, nj * dj, 0)),
+        (f"coronal (j = {j})", volume.array[:, j, :], label.array[:, j, :], (0, ni * di, 0, nk * dk)),
+        (f"sagittal (i = {i})", volume.array[:, :, i], label.array[:, :, i], (0, nj * dj, 0, nk * dk)),
+    )
+    figure, axes = plt.subplots(1, 3, figsize=(15, 5.2))
+    for axis, (name, image, mask, extent) in zip(axes, views, strict=True):
+        origin = "upper" if name.startswith("axial") else "lower"
+        axis.imshow(image, cmap="gray", vmin=CT_WINDOW_HU[0], vmax=CT_WINDOW_HU[1], extent=extent,
+                    origin=origin, interpolation="nearest")
+        if mask.any():
+            axis.contour(mask > 0, levels=[0.5], colors="red", linewidths=0.8, extent=extent, origin=origin)
+        axis.set_title(name)
+        axis.set_xlabel("mm")
+    figure.suptitle(title or "segmentation (red outline)")
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def surface_figure(surface: SurfaceMesh, path: str | Path, *, title: str = "") -> Path:
+    """Write a PNG of the surface seen from the front (anterior) and from the patient's right."""
+    vertices = surface.vertices_mm
+    triangles = vertices[surface.faces]
+    normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    # (screen x axis, screen y axis, direction towards the viewer), all in LPS.
+    views = (
+        ("anterior", np.array([1.0, 0, 0]), np.array([0, 0, 1.0]), np.array([0, -1.0, 0])),
+        ("right lateral", np.array([0, -1.0, 0]), np.array([0, 0, 1.0]), np.array([-1.0, 0, 0])),
+    )
+    figure, axes = plt.subplots(1, 2, figsize=(11, 7))
+    for axis, (name, screen_x, screen_y, towards_viewer) in zip(axes, views, strict=True):
+        facing = normals @ towards_viewer
+        visible = facing > 0
+        depth = (triangles[visible] @ towards_viewer).mean(axis=1)
+        order = np.argsort(depth)
+        polygons = np.stack([triangles[visible] @ screen_x, triangles[visible] @ screen_y], axis=-1)[order]
+        shade = 0.25 + 0.75 * facing[visible][order]
+        colours = np.column_stack([0.55 * shade + 0.2, 0.65 * shade + 0.1, 0.9 * shade, np.ones_like(shade)])
+        axis.add_collection(PolyCollection(polygons, facecolors=np.clip(colours, 0, 1), edgecolors="none"))
+        axis.set_xlim(polygons[..., 0].min() - 5, polygons[..., 0].max() + 5)
+        axis.set_ylim(polygons[..., 1].min() - 5, polygons[..., 1].max() + 5)
+        axis.set_aspect("equal")
+        axis.set_title(name)
+        axis.set_xlabel("mm")
+    figure.suptitle(title or "vessel surface")
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def _save(figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(suffix=".png", dir=path.parent, prefix=f".{path.stem}.")
+    os.close(handle)
+    try:
+        figure.savefig(temporary, dpi=110)
+        os.replace(temporary, path)
+    finally:
+        plt.close(figure)
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+    return path

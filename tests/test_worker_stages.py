@@ -1,0 +1,76 @@
+"""The worker's stage runner, in process, on a real SQLite database (no broker needed)."""
+
+import importlib
+
+import pytest
+from celery.exceptions import Ignore
+
+from ivccommon.errors import SeedError
+from services.common.db import Job, Study
+
+
+@pytest.fixture
+def tasks(tmp_path, monkeypatch):
+    monkeypatch.setenv("IVC_DATA_DIR", str(tmp_path))
+    import services.worker.tasks as module
+
+    return importlib.reload(module)  # binds the module's settings and database to tmp_path
+
+
+def make_job(tasks, **fields) -> str:
+    with tasks.Session.begin() as session:
+        study = Study(tenant="alpha", image_format="nrrd", relative_path="x/image.nrrd", size_bytes=1,
+                      file_count=1, geometry={})
+        session.add(study)
+        session.flush()
+        job = Job(tenant="alpha", study_id=study.id, kind="segmentation", stages=["segment", "surface"],
+                  request={"segmentation": {"seeds_mm": [[0, 0, 0]]}}, **fields)
+        session.add(job)
+        session.flush()
+        return job.id
+
+
+def job_of(tasks, job_id) -> Job:
+    with tasks.Session() as session:
+        return session.get(Job, job_id)
+
+
+def test_a_stage_that_keeps_killing_its_process_fails_the_job(tasks):
+    job_id = make_job(tasks, state="running", stage="segment", stage_attempts=tasks.MAX_STAGE_ATTEMPTS)
+    with pytest.raises(Ignore):
+        tasks.run_stage(job_id, "segment", lambda context: None)
+    job = job_of(tasks, job_id)
+    assert job.state == "failed"
+    assert job.error == "segment: the worker process died 3 times running this stage"
+
+
+def test_bad_input_fails_the_job_with_the_stage_message(tasks):
+    job_id = make_job(tasks)
+
+    def bad_seed(context):
+        raise SeedError("seed lies in air")
+
+    with pytest.raises(Ignore):
+        tasks.run_stage(job_id, "segment", bad_seed)
+    job = job_of(tasks, job_id)
+    assert (job.state, job.error, job.stage_attempts) == ("failed", "segment: seed lies in air", 1)
+
+
+def test_a_bug_is_reported_without_its_details(tasks):
+    job_id = make_job(tasks)
+
+    def bug(context):
+        raise KeyError("internal detail")
+
+    with pytest.raises(Ignore):
+        tasks.run_stage(job_id, "segment", bug)
+    assert job_of(tasks, job_id).error == "segment: internal error (KeyError)"
+
+
+def test_progress_is_overall_and_the_last_stage_finishes_the_job(tasks):
+    job_id = make_job(tasks)
+    tasks.run_stage(job_id, "segment", lambda context: context.progress(0.5, "halfway"))
+    assert job_of(tasks, job_id).progress == 0.25
+    tasks.run_stage(job_id, "surface", lambda context: None)
+    job = job_of(tasks, job_id)
+    assert (job.state, job.progress) == ("succeeded", 1.0)
