@@ -50,6 +50,76 @@ class SmoothingParams(BaseModel):
     hc_beta: float = Field(0.5, ge=0, le=1, description="HC: share of a vertex's own correction (0 to 1)")
 
 
+class ReconstructionParams(BaseModel):
+    """When and how to coarsen an over-refined marching-cubes surface (screened Poisson)."""
+
+    target_edge_mm: float = Field(0.8, gt=0.05, le=10, description="edge length the surface should have, mm")
+    over_refined_ratio: float = Field(
+        0.75, gt=0, le=1, description="over-refined when the mean edge is below this fraction of the target"
+    )
+    poisson: Literal["auto", "always", "never"] = Field("auto", description="auto: only when over-refined")
+
+
+class RemeshParams(BaseModel):
+    """Isotropic remeshing to a target edge length (for the volume mesher); patches are kept."""
+
+    target_edge_mm: float | None = Field(None, gt=0.05, le=10, description="edge length, mm; None: no remeshing")
+    iterations: int = Field(10, ge=1, le=100, description="remeshing passes")
+    feature_angle_deg: float = Field(40.0, gt=0, lt=180, description="edges sharper than this are kept (cap rims)")
+
+
+class CappingParams(BaseModel):
+    """Flow-ready ends: clip each open branch end perpendicular to its centerline and cap it flat."""
+
+    clip: Literal["auto", "none"] = Field("auto", description="auto: clip and cap every open end")
+    clip_inset_radii: float = Field(
+        1.5, ge=0.2, le=10, description="distance of the clipping plane inside the open end, in branch radii"
+    )
+    flow_extension_diameters: float = Field(
+        0.0, ge=0, le=20, description="straight extension added at every inlet and outlet, in diameters"
+    )
+
+
+class CenterlineParams(BaseModel):
+    """How the lumen centerline is found and sampled."""
+
+    point_spacing_mm: float = Field(1.0, gt=0.1, le=10, description="distance between centerline points, mm")
+    min_branch_length_mm: float = Field(5.0, ge=0, le=100, description="shorter side branches are pruned, mm")
+    megacava_diameter_mm: float = Field(28.0, gt=0, description="caval diameter from which a megacava is flagged")
+
+
+class BranchEnd(BaseModel):
+    """An open end of the vessel: where a branch leaves the scan or the segmentation stops."""
+
+    branch: str = Field(description="branch name, e.g. iliac_left, renal_right, suprarenal_trunk")
+    patch: str = Field(description="boundary patch the cap gets, e.g. inlet_iliac_left, outlet_suprarenal")
+    point_mm: Point3 = Field(description="centerline point at the end, LPS mm")
+    direction: Point3 = Field(description="unit tangent of the centerline at the end, pointing out of the vessel")
+    radius_mm: float = Field(gt=0, description="lumen radius near the end, mm")
+
+
+class InfrarenalMeasurements(BaseModel):
+    """Cross-section of the infrarenal IVC (median over the stations between confluence and renals), mm."""
+
+    major_axis_mm: float
+    minor_axis_mm: float
+    area_equivalent_diameter_mm: float
+    circumference_diameter_mm: float
+    length_mm: float = Field(description="along the centerline from the iliac confluence to the lowest renal vein")
+
+
+class VesselMeasurements(BaseModel):
+    """What decides filter choice, measured on the patient's vessel (LPS mm)."""
+
+    infrarenal: InfrarenalMeasurements
+    lowest_renal_vein_mm: Point3 = Field(description="centerline point where the lowest renal vein joins")
+    iliac_confluence_mm: Point3 = Field(description="centerline point where the common iliac veins join")
+    megacava: bool = Field(description="infrarenal major axis at or above the megacava threshold")
+    megacava_threshold_mm: float
+    branches: dict[str, float] = Field(description="length of each named branch along its centerline, mm")
+    warnings: list[str] = Field(default_factory=list)
+
+
 class SurfaceQuality(BaseModel):
     """What a user checks before trusting a surface (lengths mm, areas mm², volumes mm³)."""
 
@@ -65,8 +135,16 @@ class SurfaceQuality(BaseModel):
     triangle_count: int
     vertex_count: int
     min_angle_deg: float = Field(description="smallest interior angle of any triangle")
+    max_aspect_ratio: float | None = Field(None, description="largest longest-edge / shortest-altitude ratio")
     mean_edge_length_mm: float
     patches: dict[str, int] = Field(description="triangle count per named patch")
+    patch_ids: dict[str, int] = Field(default_factory=dict, description="patch name → integer id in the files")
+    distance_to_truth_mm: dict[str, float] | None = Field(
+        None, description="{mean, hausdorff, p95} distance to the truth surface, mm, when a truth exists"
+    )
+    cap_angles_deg: dict[str, float] = Field(
+        default_factory=dict, description="angle between each cap's normal and the centerline at its end, deg"
+    )
 
 
 class SegmentationParams(BaseModel):
@@ -78,9 +156,13 @@ class SegmentationParams(BaseModel):
 
 
 class SurfaceParams(BaseModel):
-    """How to turn a label map into a surface."""
+    """How to turn a label map into a surface: each step of the chain, in order."""
 
+    reconstruction: ReconstructionParams = Field(default_factory=ReconstructionParams)
     smoothing: SmoothingParams = Field(default_factory=SmoothingParams)
+    capping: CappingParams = Field(default_factory=CappingParams)
+    remeshing: RemeshParams = Field(default_factory=RemeshParams)
+    centerline: CenterlineParams = Field(default_factory=CenterlineParams)
 
 
 class SegmentationRequest(BaseModel):
