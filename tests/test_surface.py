@@ -83,3 +83,29 @@ def test_surface_files_round_trip(tmp_path, suffix):
 def test_wrong_surface_suffix_is_refused(tmp_path):
     with pytest.raises(InvalidInputError, match=".vtp or .stl"):
         write_surface(marching_cubes_surface(ball_label()), tmp_path / "s.obj")
+
+
+def test_voxelizing_a_surface_gives_back_its_volume():
+    from ivccommon.surface.voxelization import label_from_surface
+
+    surface = marching_cubes_surface(ball_label())
+    label = label_from_surface(surface, spacing_mm=0.4)
+    assert abs(label.foreground_volume_mm3 / surface_quality(surface).enclosed_volume_mm3 - 1) < 0.01
+    centre_ijk = np.argwhere(label.array > 0).mean(axis=0)[::-1]
+    np.testing.assert_allclose(label.index_to_world(centre_ijk), (5.0, -3.0, 2.0), atol=0.2)  # LPS mm
+
+
+def test_vtp_keeps_named_patches_as_an_integer_cell_array(tmp_path):
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+    surface = marching_cubes_surface(ball_label())
+    patch = (surface.vertices_mm[surface.faces].mean(axis=1)[:, 2] > 2.0).astype(np.int32)
+    named = type(surface)(surface.vertices_mm, surface.faces, patch, ("wall", "outlet_suprarenal"))
+    path = write_surface(named, tmp_path / "s.vtp")
+    reader = vtkXMLPolyDataReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    assert reader.GetOutput().GetCellData().GetArray("patch").GetDataTypeAsString() == "int"
+    back = read_surface(path)
+    assert back.patch_names == ("wall", "outlet_suprarenal")
+    assert np.array_equal(back.face_patch, patch)

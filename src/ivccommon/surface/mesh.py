@@ -1,7 +1,7 @@
 """The SurfaceMesh type (triangles in LPS mm with named boundary patches) and its VTP/STL files.
 
 Files are written and read with VTK (``vtkXMLPolyDataWriter`` / ``vtkSTLWriter`` and readers).
-VTP keeps the patches as the cell array ``PatchId`` and their names as the field array
+VTP keeps the patches as the cell array ``patch`` and their names as the field array
 ``PatchNames``; STL has no place for them, so an STL reads back as a single ``wall`` patch.
 """
 
@@ -69,7 +69,7 @@ class SurfaceMesh:
 
 
 def to_polydata(surface: SurfaceMesh) -> vtkPolyData:
-    """The surface as ``vtkPolyData`` with ``PatchId`` cell data and ``PatchNames`` field data."""
+    """The surface as ``vtkPolyData`` with ``patch`` cell data and ``PatchNames`` field data."""
     points = vtkPoints()
     points.SetData(numpy_to_vtk(surface.vertices_mm, deep=True))
     cells = vtkCellArray()
@@ -80,7 +80,7 @@ def to_polydata(surface: SurfaceMesh) -> vtkPolyData:
     polydata.SetPoints(points)
     polydata.SetPolys(cells)
     patch = numpy_to_vtk(surface.face_patch, deep=True)
-    patch.SetName("PatchId")
+    patch.SetName("patch")
     polydata.GetCellData().AddArray(patch)
     names = vtkStringArray()
     names.SetName("PatchNames")
@@ -102,7 +102,7 @@ def from_polydata(polydata: vtkPolyData) -> SurfaceMesh:
         raise EmptyResultError("the file holds no triangles")
     vertices = vtk_to_numpy(data.GetPoints().GetData()).astype(np.float64)
     connectivity = vtk_to_numpy(data.GetPolys().GetConnectivityArray()).reshape(-1, 3)
-    patch_array = data.GetCellData().GetArray("PatchId")
+    patch_array = data.GetCellData().GetArray("patch")
     names_array = data.GetFieldData().GetAbstractArray("PatchNames")
     if patch_array is not None and names_array is not None:
         patch = vtk_to_numpy(patch_array).astype(np.int32)

@@ -1,0 +1,221 @@
+"""Flow-ready ends: clip each open branch end with a plane perpendicular to its centerline, cap it.
+
+CFD needs inlets and outlets that are flat and perpendicular to the flow, each a named patch.
+Marching cubes closes a vessel that leaves the scan with a flat face on the scan's edge, which is
+oblique to a branch such as an iliac vein. For every open end (:class:`~ivccommon.schemas.BranchEnd`
+from the centerline) this module:
+
+1. cuts the surface with the plane through ``point - inset · direction`` whose normal is the end's
+   centerline tangent, only among the triangles near that end (trimesh's ``slice_faces_plane``
+   with a face index, so other branches that cross the infinite plane are left alone);
+2. optionally extends the cut tube straight along the tangent by ``k`` diameters (flow extension);
+3. closes the open loop with a fan of triangles around its centroid, oriented outwards.
+
+Patches are then assigned geometrically, a triangle belonging to a cap when all its vertices lie on
+that cap's plane within its disc. The same rule is reused after remeshing, so the patches never
+depend on face order. Written here because no library does branch-aware clipping on a surface
+(VMTK's ``vmtkflowextensions`` needs VTK pipelines and centerlines of its own).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from trimesh.intersections import slice_faces_plane
+
+from ivccommon.errors import EmptyResultError, InvalidInputError
+from ivccommon.schemas import BranchEnd, CappingParams
+from ivccommon.surface.mesh import SurfaceMesh
+
+WALL = "wall"
+PLANE_TOLERANCE_MM = 1e-4
+"""Distance from a cap plane within which a vertex counts as lying on it."""
+
+
+@dataclass(frozen=True)
+class Cap:
+    """A flat cap: its patch name, centre (mm), unit outward normal and disc radius (mm)."""
+
+    patch: str
+    centre_mm: np.ndarray
+    normal: np.ndarray
+    radius_mm: float
+
+
+def clip_and_cap(surface: SurfaceMesh, ends: Sequence[BranchEnd], *,
+                 params: CappingParams | None = None) -> tuple[SurfaceMesh, list[Cap]]:
+    """Clip every open end perpendicular to its centerline, extend it if asked, and cap it flat.
+
+    Parameters
+    ----------
+    surface : SurfaceMesh
+        Closed vessel surface (LPS mm), one ``wall`` patch.
+    ends : sequence of BranchEnd
+        The open ends, with the outward centerline tangent and the radius near each.
+    params : CappingParams, optional
+        Plane inset (in radii) and flow-extension length (in diameters).
+
+    Returns
+    -------
+    (SurfaceMesh, list of Cap)
+        The capped surface with patches ``wall`` followed by one per end, and the caps.
+
+    Raises
+    ------
+    InvalidInputError
+        Two ends share a patch name, or an end direction is not a vector.
+    EmptyResultError
+        A plane does not cut the surface in one closed loop near its end (the end or its
+        direction does not match the surface).
+    """
+    params = params or CappingParams()
+    if params.clip == "none" or not ends:
+        return surface, []
+    patches = [end.patch for end in ends]
+    if len(set(patches)) != len(patches) or WALL in patches:
+        raise InvalidInputError(f"every end needs its own patch name other than 'wall', got {patches}")
+    vertices, faces = surface.vertices_mm, surface.faces
+    caps: list[Cap] = []
+    for end in ends:
+        vertices, faces, cap = _cut_extend_cap(vertices, faces, end, params)
+        caps.append(cap)
+    capped = SurfaceMesh(vertices, faces)
+    return assign_cap_patches(capped, caps), caps
+
+
+def assign_cap_patches(surface: SurfaceMesh, caps: Sequence[Cap]) -> SurfaceMesh:
+    """The surface with patch ``wall`` plus one patch per cap, found by plane and disc."""
+    names = (WALL, *(cap.patch for cap in caps))
+    patch = np.zeros(len(surface.faces), dtype=np.int32)
+    corners = surface.vertices_mm[surface.faces]  # (m, 3 corners, 3)
+    for index, cap in enumerate(caps, start=1):
+        offsets = corners - cap.centre_mm
+        on_plane = np.abs(offsets @ cap.normal) <= PLANE_TOLERANCE_MM * max(1.0, cap.radius_mm)
+        radial = np.linalg.norm(offsets - (offsets @ cap.normal)[..., None] * cap.normal, axis=-1)
+        inside_disc = radial <= 1.5 * cap.radius_mm
+        patch[np.all(on_plane & inside_disc, axis=1)] = index
+    return SurfaceMesh(surface.vertices_mm, surface.faces, patch, names)
+
+
+def cap_angles_deg(surface: SurfaceMesh, ends: Sequence[BranchEnd]) -> dict[str, float]:
+    """Angle (deg) between each cap's area-weighted normal and its end's centerline tangent."""
+    corners = surface.vertices_mm[surface.faces]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    angles = {}
+    for end in ends:
+        if end.patch not in surface.patch_names:
+            continue
+        mine = surface.face_patch == surface.patch_names.index(end.patch)
+        total = normals[mine].sum(axis=0)
+        cosine = float(total @ np.asarray(end.direction)) / max(float(np.linalg.norm(total)), 1e-12)
+        angles[end.patch] = float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
+    return angles
+
+
+def _cut_extend_cap(vertices: np.ndarray, faces: np.ndarray, end: BranchEnd,
+                    params: CappingParams) -> tuple[np.ndarray, np.ndarray, Cap]:
+    direction = np.asarray(end.direction, dtype=float)
+    length = float(np.linalg.norm(direction))
+    if not np.isfinite(length) or length < 1e-9:
+        raise InvalidInputError(f"end {end.patch}: the direction must be a non-zero vector")
+    direction /= length
+    radius = end.radius_mm
+    origin = np.asarray(end.point_mm, dtype=float) - params.clip_inset_radii * radius * direction
+
+    # Triangles near this end: within a cylinder around the end's axis, from behind the plane to
+    # well beyond the scan edge. Only these are cut; the rest of the vessel is kept whole.
+    centroids = vertices[faces].mean(axis=1) - origin
+    along = centroids @ direction
+    radial = np.linalg.norm(centroids - along[:, None] * direction, axis=1)
+    near = (radial < 2.5 * radius) & (along > -2.0 * radius)
+    beyond = near & (along > 0)
+    if not beyond.any():
+        raise EmptyResultError(f"end {end.patch}: the clipping plane cuts nothing; check the end point")
+    # Vertices within a fifth of an edge of the plane are moved onto it, so the cut makes no slivers.
+    vertices = vertices.copy()
+    touched = np.unique(faces[near])
+    edge_mm = float(np.median(np.linalg.norm(vertices[faces[near, 0]] - vertices[faces[near, 1]], axis=1)))
+    height = (vertices[touched] - origin) @ direction
+    close = np.abs(height) < 0.2 * edge_mm
+    vertices[touched[close]] -= np.outer(height[close], direction)
+    sliced_vertices, sliced_faces, _ = slice_faces_plane(vertices, faces, -direction, origin,
+                                                         face_index=np.flatnonzero(near))
+    # Faces outside ``near`` come back unchanged; weld the new intersection points shared by two faces.
+    mesh = trimesh.Trimesh(sliced_vertices, sliced_faces, process=False)
+    mesh.merge_vertices(digits_vertex=6)
+    mesh.remove_unreferenced_vertices()
+    vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype=np.int64)
+
+    loop = _boundary_loop_near(vertices, faces, origin, radius, end.patch)
+    points = vertices[loop]
+    points = points - np.outer((points - origin) @ direction, direction)  # exactly on the plane
+    vertices = vertices.copy()
+    vertices[loop] = points
+
+    new_vertices = [vertices]
+    new_faces = [faces]
+    ring = loop
+    count = len(vertices)
+    extension_mm = params.flow_extension_diameters * 2.0 * radius
+    if extension_mm > 0:
+        steps = max(1, int(np.ceil(extension_mm / max(edge_mm, 1e-3))))
+        for step in range(1, steps + 1):
+            shifted = points + direction * (extension_mm * step / steps)
+            next_ring = np.arange(count, count + len(loop))
+            new_vertices.append(shifted)
+            new_faces.append(_strip(ring, next_ring))
+            ring, count = next_ring, count + len(loop)
+        origin = origin + direction * extension_mm
+    rim = np.concatenate(new_vertices)[ring]
+    centre = rim.mean(axis=0)
+    new_vertices.append(centre[None])
+    new_faces.append(_fan(ring, count))
+    cap_radius = float(np.linalg.norm(rim - centre, axis=1).max())
+    vertices = np.concatenate(new_vertices)
+    faces = np.concatenate(new_faces)
+    return vertices, faces, Cap(end.patch, centre, direction, cap_radius)
+
+
+def _boundary_loop_near(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, radius: float,
+                        patch: str) -> np.ndarray:
+    """Vertex indices of the open boundary loop closest to ``origin``, in the faces' edge order."""
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    key = np.sort(edges, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    boundary = edges[counts[inverse.ravel()] == 1]
+    if len(boundary) == 0:
+        raise EmptyResultError(f"end {patch}: cutting left no open boundary")
+    successor = dict(zip(boundary[:, 0].tolist(), boundary[:, 1].tolist(), strict=True))
+    if len(successor) != len(boundary):
+        raise EmptyResultError(f"end {patch}: the cut boundary is not a simple loop")
+    loops, seen = [], set()
+    for start in successor:
+        if start in seen:
+            continue
+        loop, vertex = [], start
+        while vertex not in seen:
+            seen.add(vertex)
+            loop.append(vertex)
+            vertex = successor.get(vertex, start)
+        loops.append(np.asarray(loop))
+    distance = [float(np.linalg.norm(vertices[loop].mean(axis=0) - origin)) for loop in loops]
+    best = int(np.argmin(distance))
+    if distance[best] > radius:
+        raise EmptyResultError(f"end {patch}: no cut loop around the centerline (closest {distance[best]:.1f} mm "
+                               f"from it, radius {radius:.1f} mm)")
+    return loops[best]
+
+
+def _strip(ring: np.ndarray, next_ring: np.ndarray) -> np.ndarray:
+    """Triangles joining a boundary ring (in boundary-edge order) to the ring extruded from it."""
+    a, b = ring, np.roll(ring, -1)
+    c, d = next_ring, np.roll(next_ring, -1)
+    return np.concatenate([np.column_stack([b, a, c]), np.column_stack([b, c, d])])
+
+
+def _fan(ring: np.ndarray, centre: int) -> np.ndarray:
+    """Triangles closing a boundary ring around a centre vertex, oriented like the surface."""
+    return np.column_stack([np.roll(ring, -1), ring, np.full(len(ring), centre)])
