@@ -141,7 +141,7 @@ def test_seed_outside_the_volume_is_422_and_a_good_request_202(client, dicom_ser
     accepted = client.post(url, json={"segmentation": {"seeds_mm": [[0, 0, 20]]}}, headers=auth())
     assert accepted.status_code == 202, accepted.text
     job = accepted.json()
-    assert job["state"] == "queued" and job["stages"] == ["segment", "surface"]
+    assert job["state"] == "queued" and job["stages"] == ["segment", "centerline", "surface"]
     assert accepted.headers["Location"] == f"/v1/jobs/{job['id']}"
     assert client.get(f"/v1/jobs/{job['id']}", headers=auth("beta")).status_code == 404
     cancelled = client.delete(f"/v1/jobs/{job['id']}", headers=auth())

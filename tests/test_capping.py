@@ -43,8 +43,9 @@ def test_caps_are_flat_perpendicular_named_and_the_volume_is_a_cylinders(tube, d
     assert quality.watertight and quality.manifold and quality.connected_components == 1
     assert quality.self_intersecting_triangles == 0
     assert capped.patch_names == ("wall", "outlet", "inlet")
-    assert all(quality.patches[name] > 20 for name in ("outlet", "inlet"))
-    assert max(cap_angles_deg(capped, ends).values()) < 0.1  # planes built on the tangent: exact
+    assert all(quality.patch_triangles[name] > 20 for name in ("outlet", "inlet"))
+    tangents = {end.patch: np.asarray(end.direction) for end in ends}  # a straight tube: the axis everywhere
+    assert max(cap_angles_deg(capped, tangents).values()) < 0.1
     length = float((caps[0].centre_mm - caps[1].centre_mm) @ AXIS)  # along the axis, mm
     expected_length = (0.0 if diameters == 0 else 2 * diameters * 2 * RADIUS_MM) + np.linalg.norm(
         np.asarray(ends[0].point_mm) - START) - 2 * 1.5 * RADIUS_MM

@@ -76,3 +76,11 @@ def test_rim_growth_recovers_partial_volume_voxels():
     ratio = [np.count_nonzero(label.array) / np.count_nonzero(truth) for label in (without, with_rim)]
     assert ratio[0] < 0.9
     assert abs(ratio[1] - 1) < 0.05  # the half-way level between 180 and 40 HU is the true edge
+
+
+def test_holes_where_the_vessel_leaves_the_scan_are_filled(tube):
+    volume, _ = tube
+    array = volume.array.copy()
+    array[-1, 19:21, 19:21] = 40  # a noise dip in the top slice, open to the volume's face
+    label = region_growing(volume.with_array(array), [(0.0, 0.0, 20.0)], params=RegionGrowingParams(boundary_voxels=0))
+    assert label.array[-1, 19:21, 19:21].all()

@@ -23,7 +23,7 @@ def make_job(tasks, **fields) -> str:
                       file_count=1, geometry={})
         session.add(study)
         session.flush()
-        job = Job(tenant="alpha", study_id=study.id, kind="segmentation", stages=["segment", "surface"],
+        job = Job(tenant="alpha", study_id=study.id, kind="segmentation", stages=["segment", "centerline", "surface"],
                   request={"segmentation": {"seeds_mm": [[0, 0, 0]]}}, **fields)
         session.add(job)
         session.flush()
@@ -70,7 +70,9 @@ def test_a_bug_is_reported_without_its_details(tasks):
 def test_progress_is_overall_and_the_last_stage_finishes_the_job(tasks):
     job_id = make_job(tasks)
     tasks.run_stage(job_id, "segment", lambda context: context.progress(0.5, "halfway"))
-    assert job_of(tasks, job_id).progress == 0.25
+    assert job_of(tasks, job_id).progress == pytest.approx(0.5 / 3, abs=1e-4)  # stored to 4 decimals
+    tasks.run_stage(job_id, "centerline", lambda context: None)
+    assert job_of(tasks, job_id).state == "running"
     tasks.run_stage(job_id, "surface", lambda context: None)
     job = job_of(tasks, job_id)
     assert (job.state, job.progress) == ("succeeded", 1.0)

@@ -30,7 +30,7 @@ class ArtifactPublic(BaseModel):
 
     id: str
     job_id: str
-    kind: str = Field(description="label, surface, surface-quality or figure")
+    kind: str = Field(description="label, centerline, measurements, surface, surface-quality or figure")
     stage: str
     filename: str
     media_type: str

@@ -12,7 +12,7 @@ from celery import Celery
 
 from services.common.settings import Settings
 
-STAGE_TASKS = {"segment": "ivc.segment", "surface": "ivc.surface"}
+STAGE_TASKS = {"segment": "ivc.segment", "centerline": "ivc.centerline", "surface": "ivc.surface"}
 """Celery task name of each pipeline stage."""
 
 

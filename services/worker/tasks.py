@@ -18,10 +18,11 @@ from sqlalchemy import select
 
 from ivccommon.errors import IvcError
 from ivccommon.imaging.io import read_label_map, read_volume, write_volume
-from ivccommon.pipeline import build_surface, segment
+from ivccommon.pipeline import build_surface, find_centerline, segment
 from ivccommon.report.figures import segmentation_figure, surface_figure
 from ivccommon.schemas import SegmentationRequest
 from ivccommon.storage import ArtifactStore
+from ivccommon.surface.centerline import read_centerline, write_centerline
 from ivccommon.surface.mesh import write_surface
 from services.common.db import (
     FINISHED_STATES,
@@ -85,6 +86,7 @@ class StageContext:
         with Session() as session:
             record = session.scalars(
                 select(Artifact).where(Artifact.job_id == self.job_id, Artifact.kind == kind)
+                .order_by(Artifact.filename)
             ).first()
         if record is None:
             raise RuntimeError(f"job {self.job_id} has no {kind} artifact")
@@ -175,10 +177,23 @@ def _segment(context: StageContext) -> None:
     context.save(picture, kind="figure", media_type="image/png", parameters=params.model_dump())
 
 
+def _centerline(context: StageContext) -> None:
+    label = read_label_map(context.artifact_file("label"))
+    params = context.request.surface.centerline
+    result = find_centerline(label, params, progress=lambda f, m: context.progress(0.9 * f, m))
+    path = write_centerline(result.centerline, context.workdir / "centerline.vtp")
+    context.save(path, kind="centerline", media_type="application/vnd.vtk.vtp+xml", parameters=params.model_dump())
+    measurements = context.workdir / "measurements.json"
+    measurements.write_text(result.measurements.model_dump_json(indent=2))
+    context.save(measurements, kind="measurements", media_type="application/json", parameters=params.model_dump())
+
+
 def _surface(context: StageContext) -> None:
     label = read_label_map(context.artifact_file("label"))
+    centerline = read_centerline(context.artifact_file("centerline"))
     params = context.request.surface
-    result = build_surface(label, params, progress=lambda f, m: context.progress(0.9 * f, m))
+    result = build_surface(label, params, progress=lambda f, m: context.progress(0.9 * f, m),
+                           centerline=centerline)
     parameters = params.model_dump()
     for suffix, media_type in ((".vtp", "application/vnd.vtk.vtp+xml"), (".stl", "model/stl")):
         path = write_surface(result.surface, context.workdir / f"surface{suffix}")
@@ -193,6 +208,11 @@ def _surface(context: StageContext) -> None:
 @celery.task(name=STAGE_TASKS["segment"])
 def segment_task(job_id: str) -> None:
     run_stage(job_id, "segment", _segment)
+
+
+@celery.task(name=STAGE_TASKS["centerline"])
+def centerline_task(job_id: str) -> None:
+    run_stage(job_id, "centerline", _centerline)
 
 
 @celery.task(name=STAGE_TASKS["surface"])

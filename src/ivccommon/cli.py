@@ -100,16 +100,9 @@ def add_model_options(parser: argparse.ArgumentParser, model: type[BaseModel], *
 
 def model_from_options(model: type[BaseModel], namespace: argparse.Namespace, *, prefix: str = "") -> BaseModel:
     """Build ``model`` from the options :func:`add_model_options` added (unset ones keep defaults)."""
-    values = {}
-    for name in model.model_fields:
-        dest = f"{prefix}_{name}".replace("-", "_") if prefix else name
-        value = getattr(namespace, dest, None)
-        if value is not None:
-            values[name] = value
-    try:
-        return model.model_validate(values)
-    except ValueError as error:
-        raise InvalidInputError(_first_validation_message(error)) from None
+    values = {name: getattr(namespace, f"{prefix}_{name}".replace("-", "_") if prefix else name, None)
+              for name in model.model_fields}
+    return _validated(model, **values)
 
 
 def _first_validation_message(error: ValueError) -> str:
@@ -124,7 +117,13 @@ def _first_validation_message(error: ValueError) -> str:
 def build_parser() -> argparse.ArgumentParser:
     from ivccommon.imaging.phantom import ANATOMIES, RESOLUTIONS
     from ivccommon.pipeline import SEGMENTATION_METHODS
-    from ivccommon.schemas import RegionGrowingParams, SmoothingParams
+    from ivccommon.schemas import (
+        CappingParams,
+        CenterlineParams,
+        ReconstructionParams,
+        RegionGrowingParams,
+        SmoothingParams,
+    )
 
     parser = argparse.ArgumentParser(
         prog="ivc", description="IVC filter planning stages. Coordinates are LPS millimetres.")
@@ -150,12 +149,29 @@ def build_parser() -> argparse.ArgumentParser:
     segment.add_argument("--out", type=Path, required=True, help="label map to write (.nrrd)")
     add_model_options(segment, RegionGrowingParams)
 
-    surface = commands.add_parser("surface", help="smoothed marching-cubes surface of a label map",
-                                  description="Surface of a label map; writes SURFACE.json with quality "
-                                  "and SURFACE.png with two views.")
+    surface = commands.add_parser(
+        "surface", help="flow-ready vessel surface of a label map",
+        description="Marching cubes → Poisson if over-refined → smoothing → ends clipped perpendicular to the "
+        "centerline and capped as named patches → optional remeshing. Writes SURFACE.json (quality, patches "
+        "name → id) and SURFACE.png.")
     surface.add_argument("label", type=Path, help="label map (.nrrd, .nii, .nii.gz)")
-    surface.add_argument("--out", type=Path, required=True, help="surface to write (.vtp or .stl)")
+    surface.add_argument("--out", type=Path, required=True, help="surface to write (.vtp keeps patches, or .stl)")
+    surface.add_argument("--target-edge-mm", type=float, default=None, metavar="E",
+                         help="remesh isotropically to this edge length, mm (default: no remeshing)")
+    surface.add_argument("--truth", type=Path, default=None,
+                         help="a ground-truth label map (phantoms): distances to its surface go in SURFACE.json")
+    add_model_options(surface, CappingParams)
     add_model_options(surface, SmoothingParams, prefix="smoothing")
+    add_model_options(surface, ReconstructionParams, prefix="reconstruction")
+
+    centerline = commands.add_parser(
+        "centerline", help="centerline, named branches and IVC measurements",
+        description="Centerline of the lumen with its radius, split into named branches; writes "
+        "measurements.json beside CENTERLINE.vtp (infrarenal axes and length, lowest renal vein, iliac "
+        "confluence, megacava).")
+    centerline.add_argument("source", type=Path, help="a surface (.vtp, .stl) or a label map (.nrrd, .nii, .nii.gz)")
+    centerline.add_argument("--out", type=Path, required=True, help="centerline to write (.vtp)")
+    add_model_options(centerline, CenterlineParams)
 
     demo = commands.add_parser("demo", help="run every stage on a built-in phantom",
                                description="Phantom → DICOM → segmentation → surface, in process.")
@@ -168,7 +184,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = join_coordinate_values(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     try:
-        handler = {"phantom": _phantom, "segment": _segment, "surface": _surface, "demo": _demo}[args.command]
+        handlers = {"phantom": _phantom, "segment": _segment, "surface": _surface, "centerline": _centerline,
+                    "demo": _demo}
+        handler = handlers[args.command]
         handler(args)
     except IvcError as error:
         print(f"\nivc: error: {error}" if sys.stderr.isatty() else f"ivc: error: {error}", file=sys.stderr)
@@ -220,23 +238,67 @@ def _surface(args: argparse.Namespace) -> None:
     from ivccommon.imaging.io import read_label_map
     from ivccommon.pipeline import build_surface
     from ivccommon.report.figures import surface_figure
-    from ivccommon.schemas import SmoothingParams, SurfaceParams
+    from ivccommon.schemas import CappingParams, ReconstructionParams, RemeshParams, SmoothingParams, SurfaceParams
     from ivccommon.surface.mesh import SURFACE_SUFFIXES, write_surface
 
     if args.out.suffix.lower() not in SURFACE_SUFFIXES:
         raise InvalidInputError(f"--out must end in .vtp or .stl, got {args.out.name!r}")
-    params = SurfaceParams(smoothing=model_from_options(SmoothingParams, args, prefix="smoothing"))
+    params = SurfaceParams(
+        smoothing=model_from_options(SmoothingParams, args, prefix="smoothing"),
+        reconstruction=model_from_options(ReconstructionParams, args, prefix="reconstruction"),
+        capping=model_from_options(CappingParams, args),
+        remeshing=_validated(RemeshParams, target_edge_mm=args.target_edge_mm),
+    )
     progress = Progress("surface")
     progress(0.0, "reading label map")
     label = read_label_map(args.label)
-    result = build_surface(label, params, progress=lambda f, m: progress(0.1 + 0.85 * f, m))
+    truth = read_label_map(args.truth) if args.truth else None
+    result = build_surface(label, params, progress=lambda f, m: progress(0.1 + 0.85 * f, m), truth=truth)
     write_surface(result.surface, args.out)
     quality_path = args.out.with_suffix(".json")
     quality_path.write_text(result.quality.model_dump_json(indent=2))
     picture = surface_figure(result.surface, args.out.with_suffix(".png"))
-    progress.done(f"{result.quality.triangle_count} triangles")
+    progress.done(f"{result.quality.triangle_count} triangles, patches {', '.join(result.surface.patch_names)}")
     for path in (args.out, quality_path, picture):
         print(path)
+
+
+def _centerline(args: argparse.Namespace) -> None:
+    from ivccommon.imaging.io import read_label_map
+    from ivccommon.pipeline import find_centerline
+    from ivccommon.schemas import CenterlineParams
+    from ivccommon.surface.centerline import write_centerline
+    from ivccommon.surface.mesh import SURFACE_SUFFIXES, read_surface
+    from ivccommon.surface.voxelization import label_from_surface
+
+    if args.out.suffix.lower() != ".vtp":
+        raise InvalidInputError(f"--out must end in .vtp, got {args.out.name!r}")
+    params = model_from_options(CenterlineParams, args)
+    progress = Progress("centerline")
+    progress(0.0, f"reading {args.source.name}")
+    if args.source.suffix.lower() in SURFACE_SUFFIXES:
+        label = label_from_surface(read_surface(args.source), spacing_mm=0.5)
+        progress(0.2, "surface voxelized at 0.5 mm")
+    else:
+        label = read_label_map(args.source)
+    result = find_centerline(label, params, progress=lambda f, m: progress(0.25 + 0.7 * f, m))
+    write_centerline(result.centerline, args.out)
+    measurements_path = args.out.parent / "measurements.json"
+    measurements_path.write_text(result.measurements.model_dump_json(indent=2))
+    infrarenal = result.measurements.infrarenal
+    progress.done(f"infrarenal IVC {infrarenal.major_axis_mm:.1f} × {infrarenal.minor_axis_mm:.1f} mm, "
+                  f"{infrarenal.length_mm:.0f} mm long")
+    for warning in result.measurements.warnings:
+        print(f"ivc: warning: {warning}", file=sys.stderr)
+    print(args.out)
+    print(measurements_path)
+
+
+def _validated(model: type[BaseModel], **values) -> BaseModel:
+    try:
+        return model.model_validate({k: v for k, v in values.items() if v is not None})
+    except ValueError as error:
+        raise InvalidInputError(_first_validation_message(error)) from None
 
 
 def _sibling(path: Path, suffix: str) -> Path:

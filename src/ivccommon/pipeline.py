@@ -13,12 +13,25 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from ivccommon.imaging.volume import LabelMap, Volume
-from ivccommon.schemas import SegmentationParams, SurfaceParams, SurfaceQuality
+from ivccommon.schemas import (
+    BranchEnd,
+    CenterlineParams,
+    SegmentationParams,
+    SurfaceParams,
+    SurfaceQuality,
+    VesselMeasurements,
+)
 from ivccommon.segmentation.region_growing import region_growing
+from ivccommon.surface.capping import Cap, cap_angles_deg, centerline_tangent_at, clip_and_cap
+from ivccommon.surface.centerline import Centerline, compute_centerline, measure_vessel
 from ivccommon.surface.extraction import marching_cubes_surface
 from ivccommon.surface.mesh import SurfaceMesh
-from ivccommon.surface.quality import surface_quality
+from ivccommon.surface.quality import surface_quality, truth_surface
+from ivccommon.surface.reconstruction import reconstruct_if_over_refined
+from ivccommon.surface.remeshing import remesh_isotropic
 from ivccommon.surface.smoothing import smooth_surface
 
 ProgressCallback = Callable[[float, str], None]
@@ -29,10 +42,21 @@ SEGMENTATION_METHODS = {"region-growing": region_growing}
 
 @dataclass(frozen=True)
 class SurfaceResult:
-    """A vessel surface and its quality figures."""
+    """A flow-ready vessel surface, how it was made, and its quality figures."""
 
     surface: SurfaceMesh
     quality: SurfaceQuality
+    caps: tuple[Cap, ...]
+    poisson_applied: bool
+    step_seconds: dict[str, float]
+
+
+@dataclass(frozen=True)
+class CenterlineResult:
+    """The lumen centerline with its named branches, and the measurements taken along it."""
+
+    centerline: Centerline
+    measurements: VesselMeasurements
 
 
 def segment(volume: Volume, params: SegmentationParams, progress: ProgressCallback | None = None) -> LabelMap:
@@ -41,28 +65,87 @@ def segment(volume: Volume, params: SegmentationParams, progress: ProgressCallba
     return method(volume, params.seeds_mm, params=params.region_growing, progress=progress)
 
 
-def build_surface(label: LabelMap, params: SurfaceParams, progress: ProgressCallback | None = None) -> SurfaceResult:
-    """Marching cubes, then smoothing, then quality figures."""
+def find_centerline(label: LabelMap, params: CenterlineParams, progress: ProgressCallback | None = None
+                    ) -> CenterlineResult:
+    """Centerline, named branches and open ends of the lumen, then the infrarenal measurements."""
     report = progress or (lambda fraction, message: None)
+    centerline = compute_centerline(label, params=params)
+    report(0.6, f"{len(centerline.branches)} branches, {len(centerline.ends)} open ends")
+    measurements = measure_vessel(label, centerline, params=params)
+    report(1.0, "infrarenal IVC measured")
+    return CenterlineResult(centerline, measurements)
+
+
+def build_surface(label: LabelMap, params: SurfaceParams, progress: ProgressCallback | None = None, *,
+                  centerline: Centerline | None = None, truth: LabelMap | None = None) -> SurfaceResult:
+    """The surface chain: marching cubes → Poisson if over-refined → smoothing → caps → remeshing.
+
+    Parameters
+    ----------
+    label : LabelMap
+        The segmented lumen.
+    params : SurfaceParams
+        Parameters of every step.
+    centerline : Centerline, optional
+        Gives the open ends to cap; computed from ``label`` when capping is on and it is omitted.
+    truth : LabelMap, optional
+        A ground truth (phantoms): its surface, made and capped the same way, is compared in the
+        quality figures (``distance_to_truth_mm``).
+    """
+    report = progress or (lambda fraction, message: None)
+    seconds: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def step(name: str, fraction: float, message: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        seconds[name] = round(now - clock, 3)
+        clock = now
+        report(fraction, message)
+
     raw = marching_cubes_surface(label)
-    report(0.4, f"marching cubes: {len(raw.faces)} triangles")
-    smoothed = smooth_surface(raw, params=params.smoothing)
-    report(0.8, f"{params.smoothing.method} smoothing, {params.smoothing.iterations} passes")
-    quality = surface_quality(smoothed)
-    report(1.0, "quality measured")
-    return SurfaceResult(smoothed, quality)
+    step("marching_cubes", 0.15, f"marching cubes: {len(raw.faces)} triangles")
+    surface, poisson_applied = reconstruct_if_over_refined(raw, params.reconstruction)
+    step("poisson", 0.35, "screened Poisson reconstruction" if poisson_applied else "not over-refined")
+    surface = smooth_surface(surface, params=params.smoothing)
+    step("smoothing", 0.45, f"{params.smoothing.method} smoothing, {params.smoothing.iterations} passes")
+    ends: tuple[BranchEnd, ...] = ()
+    polylines: dict[str, np.ndarray] = {}
+    caps: list[Cap] = []
+    if params.capping.clip == "auto":
+        centerline = centerline or compute_centerline(label, params=params.centerline)
+        ends = centerline.ends
+        polylines = {branch.name: branch.points_mm for branch in centerline.branches}
+        surface, caps = clip_and_cap(surface, ends, params=params.capping, branch_points_mm=polylines)
+        step("capping", 0.6, f"{len(caps)} ends clipped and capped")
+    if params.remeshing.target_edge_mm is not None:
+        surface = remesh_isotropic(surface, params.remeshing)
+        step("remeshing", 0.8, f"remeshed to {params.remeshing.target_edge_mm} mm edges")
+    reference = None
+    if truth is not None:
+        reference, _ = clip_and_cap(truth_surface(truth), ends, params=params.capping, branch_points_mm=polylines)
+    tangents = {cap.patch: _tangent_at_cap(centerline, end, cap) for end, cap in zip(ends, caps, strict=True)}
+    quality = surface_quality(surface, truth=reference, cap_angles_deg=cap_angles_deg(surface, tangents))
+    step("quality", 1.0, "quality measured")
+    return SurfaceResult(surface, quality, tuple(caps), poisson_applied, seconds)
+
+
+def _tangent_at_cap(centerline: Centerline, end: BranchEnd, cap: Cap) -> np.ndarray:
+    """The centerline tangent of the end's branch where its cap is (for the cap angle)."""
+    return centerline_tangent_at(centerline.branch(end.branch).points_mm, cap.centre_mm, radius_mm=end.radius_mm)
 
 
 def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCallback | None = None) -> dict:
     """Every stage that exists, in process, on a built-in phantom; returns a summary with timings.
 
     Writes under ``out_dir``: the phantom (``dicom/``, ``truth.nrrd``, ``phantom.json``),
-    ``label.nrrd``, ``segmentation.png``, ``surface.vtp``, ``surface.stl``, ``surface.json``,
-    ``surface.png`` and ``summary.json``.
+    ``label.nrrd``, ``segmentation.png``, ``centerline.vtp``, ``measurements.json``, the capped
+    ``surface.vtp`` / ``surface.stl`` with ``surface.json`` and ``surface.png``, and ``summary.json``.
     """
     from ivccommon.imaging.io import read_volume, write_volume
     from ivccommon.imaging.phantom import make_phantom, write_phantom
     from ivccommon.report.figures import segmentation_figure, surface_figure
+    from ivccommon.surface.centerline import write_centerline
     from ivccommon.surface.mesh import write_surface
 
     report = progress or (lambda fraction, message: None)
@@ -90,7 +173,14 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCal
     segmentation_figure(volume, label, out_dir / "segmentation.png", point_mm=seeds[0])
 
     start = time.perf_counter()
-    result = build_surface(label, SurfaceParams(), progress=lambda f, m: report(0.6 + 0.35 * f, m))
+    params = SurfaceParams()
+    found = find_centerline(label, params.centerline, progress=lambda f, m: report(0.6 + 0.1 * f, m))
+    timed("centerline", start)
+    write_centerline(found.centerline, out_dir / "centerline.vtp")
+    (out_dir / "measurements.json").write_text(found.measurements.model_dump_json(indent=2))
+    start = time.perf_counter()
+    result = build_surface(label, params, progress=lambda f, m: report(0.7 + 0.25 * f, m),
+                           centerline=found.centerline, truth=phantom.truth)
     timed("surface", start)
     for suffix in (".vtp", ".stl"):
         write_surface(result.surface, out_dir / f"surface{suffix}")
@@ -103,14 +193,21 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCal
         "seeds_mm": seeds,
         "truth_volume_mm3": round(truth_mm3, 1),
         "label_volume_mm3": round(label.foreground_volume_mm3, 1),
-        "surface_volume_mm3": round(result.quality.enclosed_volume_mm3, 1),
-        "surface_volume_error": round(result.quality.enclosed_volume_mm3 / truth_mm3 - 1, 4),
+        "label_volume_error": round(label.foreground_volume_mm3 / truth_mm3 - 1, 4),
+        "capped_surface_volume_mm3": round(result.quality.enclosed_volume_mm3, 1),
         "watertight": result.quality.watertight,
         "triangles": result.quality.triangle_count,
+        "patches": result.quality.patches,
+        "mean_distance_to_truth_mm": round(result.quality.distance_to_truth_mm["mean"], 3),
+        "max_cap_angle_deg": round(max(result.quality.cap_angles_deg.values(), default=0.0), 2),
+        "infrarenal_ivc": found.measurements.infrarenal.model_dump(),
+        "infrarenal_ivc_truth": {"major_axis_mm": phantom.info.dimensions.ivc_major_axis_mm,
+                                 "minor_axis_mm": phantom.info.dimensions.ivc_minor_axis_mm},
+        "warnings": found.measurements.warnings,
         "seconds": seconds,
         "outputs": {name: str(out_dir / name) for name in
-                    ("dicom", "truth.nrrd", "phantom.json", "label.nrrd", "segmentation.png", "surface.vtp",
-                     "surface.stl", "surface.json", "surface.png")},
+                    ("dicom", "truth.nrrd", "phantom.json", "label.nrrd", "segmentation.png", "centerline.vtp",
+                     "measurements.json", "surface.vtp", "surface.stl", "surface.json", "surface.png")},
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     report(1.0, "done")

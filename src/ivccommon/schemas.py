@@ -113,7 +113,9 @@ class VesselMeasurements(BaseModel):
 
     infrarenal: InfrarenalMeasurements
     lowest_renal_vein_mm: Point3 = Field(description="centerline point where the lowest renal vein joins")
-    iliac_confluence_mm: Point3 = Field(description="centerline point where the common iliac veins join")
+    iliac_confluence_mm: Point3 | None = Field(
+        description="tip of the crotch where the common iliac veins join; None when they do not (duplicated IVC)"
+    )
     megacava: bool = Field(description="infrarenal major axis at or above the megacava threshold")
     megacava_threshold_mm: float
     branches: dict[str, float] = Field(description="length of each named branch along its centerline, mm")
@@ -137,8 +139,8 @@ class SurfaceQuality(BaseModel):
     min_angle_deg: float = Field(description="smallest interior angle of any triangle")
     max_aspect_ratio: float | None = Field(None, description="largest longest-edge / shortest-altitude ratio")
     mean_edge_length_mm: float
-    patches: dict[str, int] = Field(description="triangle count per named patch")
-    patch_ids: dict[str, int] = Field(default_factory=dict, description="patch name → integer id in the files")
+    patches: dict[str, int] = Field(description="patch name → integer id (the cell array 'patch' in the files)")
+    patch_triangles: dict[str, int] = Field(description="triangle count per named patch")
     distance_to_truth_mm: dict[str, float] | None = Field(
         None, description="{mean, hausdorff, p95} distance to the truth surface, mm, when a truth exists"
     )

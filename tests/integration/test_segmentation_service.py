@@ -121,25 +121,25 @@ def upload(client, paths) -> dict:
     return response.json()
 
 
-def segment(client, study_id: str, seed) -> dict:
-    response = client.post(f"/v1/studies/{study_id}/segmentations",
-                           json={"segmentation": {"seeds_mm": [seed]}}, headers=auth())
+def segment(client, study_id: str, seed, *, surface: dict | None = None) -> dict:
+    body = {"segmentation": {"seeds_mm": [seed]}, **({"surface": surface} if surface else {})}
+    response = client.post(f"/v1/studies/{study_id}/segmentations", json=body, headers=auth())
     assert response.status_code == 202, response.text
     return response.json()
 
 
 def test_dicom_upload_to_watertight_surface(service, phantom_series, tmp_path):
+    """The service frame's acceptance: the uncapped surface holds the truth label's volume within 5%."""
     client, worker, worker_log = service
     phantom, slices = phantom_series
     study = upload(client, slices)
-    job = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
+    seed = phantom.info.seeds["ivc_infrarenal"]
+    job = wait_for(client, segment(client, study["id"], seed, surface={"capping": {"clip": "none"}})["id"], worker)
     assert job["state"] == "succeeded", (job, worker_log.read_text()[-3000:])
     assert job["progress"] == 1.0
     artifacts = {a["filename"]: a for a in job["artifacts"]}
-    assert set(artifacts) == {"label.nrrd", "segmentation.png", "surface.vtp", "surface.stl", "surface.json",
-                              "surface.png"}
-    picture = client.get(artifacts["surface.png"]["url"], headers=auth())
-    assert picture.headers["content-type"] == "image/png" and picture.content[:8] == b"\x89PNG\r\n\x1a\n"
+    assert set(artifacts) == {"label.nrrd", "segmentation.png", "centerline.vtp", "measurements.json",
+                              "surface.vtp", "surface.stl", "surface.json", "surface.png"}
 
     vtp = artifacts["surface.vtp"]
     head = client.get(vtp["url"], headers={**auth(), "Range": "bytes=0-99"})
@@ -157,9 +157,30 @@ def test_dicom_upload_to_watertight_surface(service, phantom_series, tmp_path):
     truth_mm3 = phantom.truth.foreground_volume_mm3
     assert quality.watertight and quality.manifold
     assert abs(quality.enclosed_volume_mm3 / truth_mm3 - 1) < 0.05  # the issue's acceptance bound
-    reported = client.get(artifacts["surface.json"]["url"], headers=auth()).json()
-    assert reported["watertight"] is True
+    picture = client.get(artifacts["surface.png"]["url"], headers=auth())
+    assert picture.headers["content-type"] == "image/png" and picture.content[:8] == b"\x89PNG\r\n\x1a\n"
     assert client.get(vtp["url"], headers=auth("beta")).status_code == 404
+
+
+def test_default_job_gives_a_capped_surface_and_measurements(service, phantom_series, tmp_path):
+    client, worker, worker_log = service
+    phantom, slices = phantom_series
+    study = upload(client, slices)
+    job = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
+    assert job["state"] == "succeeded", (job, worker_log.read_text()[-3000:])
+    artifacts = {a["filename"]: a for a in job["artifacts"]}
+    reported = client.get(artifacts["surface.json"]["url"], headers=auth()).json()
+    assert reported["watertight"] and reported["manifold"]
+    assert set(reported["patches"]) == {"wall", "inlet_iliac_left", "inlet_iliac_right", "inlet_renal_left",
+                                        "inlet_renal_right", "outlet_suprarenal"}
+    assert max(reported["cap_angles_deg"].values()) < 2.0
+    (tmp_path / "surface.vtp").write_bytes(client.get(artifacts["surface.vtp"]["url"], headers=auth()).content)
+    assert read_surface(tmp_path / "surface.vtp").patch_names[0] == "wall"
+    measurements = client.get(artifacts["measurements.json"]["url"], headers=auth()).json()
+    infrarenal = measurements["infrarenal"]
+    assert abs(infrarenal["major_axis_mm"] - phantom.info.dimensions.ivc_major_axis_mm) < 1.0
+    assert abs(infrarenal["minor_axis_mm"] - phantom.info.dimensions.ivc_minor_axis_mm) < 1.0
+    assert measurements["megacava"] is False
 
 
 def test_bad_voxel_data_fails_the_job_and_the_worker_lives_on(service, phantom_series, tmp_path):

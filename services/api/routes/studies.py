@@ -22,7 +22,7 @@ from services.common.db import Job, JobState, Study, new_id, utcnow
 
 router = APIRouter(prefix="/v1", tags=["studies"])
 
-SEGMENTATION_STAGES = ["segment", "surface"]
+SEGMENTATION_STAGES = ["segment", "centerline", "surface"]
 
 UPLOAD_BODY = {
     "requestBody": {
@@ -88,7 +88,7 @@ def get_study(study_id: str, session: SessionDep, tenant: TenantDep) -> StudyPub
              response_model=JobPublic, responses={**ERRORS, 503: {"model": ErrorPublic}})
 def request_segmentation(study_id: str, body: SegmentationRequest, request: Request, response: Response,
                          session: SessionDep, tenant: TenantDep) -> JobPublic:
-    """Queue segmentation then surface extraction; seeds are checked against the study's grid now."""
+    """Queue segmentation, centerline and flow-ready surface; seeds are checked against the study's grid now."""
     study = get_owned(session, Study, study_id, tenant)
     seed_indices(geometry_of(study), body.segmentation.seeds_mm)
     job = Job(id=new_id(), tenant=tenant, study_id=study.id, kind="segmentation", stages=SEGMENTATION_STAGES,

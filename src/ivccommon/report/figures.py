@@ -25,6 +25,10 @@ from matplotlib.collections import PolyCollection  # noqa: E402
 from ivccommon.imaging.volume import LabelMap, Volume  # noqa: E402
 from ivccommon.surface.mesh import SurfaceMesh  # noqa: E402
 
+PATCH_COLOURS = np.array([[0.75, 0.78, 0.95], [0.95, 0.55, 0.3], [0.95, 0.8, 0.3], [0.45, 0.8, 0.45],
+                          [0.35, 0.75, 0.85], [0.85, 0.45, 0.7], [0.6, 0.6, 0.6]])
+"""RGB of patch 0 (the wall) and of the caps after it."""
+
 CT_WINDOW_HU = (-160.0, 440.0)
 """Display window (HU) that separates contrast-filled veins from soft tissue and bone."""
 
@@ -81,14 +85,19 @@ def surface_figure(surface: SurfaceMesh, path: str | Path, *, title: str = "") -
         depth = (triangles[visible] @ towards_viewer).mean(axis=1)
         order = np.argsort(depth)
         polygons = np.stack([triangles[visible] @ screen_x, triangles[visible] @ screen_y], axis=-1)[order]
-        shade = 0.25 + 0.75 * facing[visible][order]
-        colours = np.column_stack([0.55 * shade + 0.2, 0.65 * shade + 0.1, 0.9 * shade, np.ones_like(shade)])
+        shade = (0.25 + 0.75 * facing[visible][order])[:, None]
+        base = PATCH_COLOURS[surface.face_patch[visible][order] % len(PATCH_COLOURS)]
+        colours = np.column_stack([base * shade, np.ones(len(shade))])
         axis.add_collection(PolyCollection(polygons, facecolors=np.clip(colours, 0, 1), edgecolors="none"))
         axis.set_xlim(polygons[..., 0].min() - 5, polygons[..., 0].max() + 5)
         axis.set_ylim(polygons[..., 1].min() - 5, polygons[..., 1].max() + 5)
         axis.set_aspect("equal")
         axis.set_title(name)
         axis.set_xlabel("mm")
+    if len(surface.patch_names) > 1:
+        handles = [plt.Rectangle((0, 0), 1, 1, color=PATCH_COLOURS[i % len(PATCH_COLOURS)])
+                   for i in range(len(surface.patch_names))]
+        figure.legend(handles, surface.patch_names, loc="lower center", ncol=min(6, len(handles)), fontsize=8)
     figure.suptitle(title or "vessel surface")
     figure.tight_layout()
     return _save(figure, path)

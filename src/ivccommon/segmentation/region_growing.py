@@ -8,7 +8,8 @@ A window wide enough to stay inside the lumen despite noise misses the partial-v
 scanner blurs the wall, so rim voxels whose centres are in the lumen read between vessel and
 tissue. The region is therefore grown on by at most ``boundary_voxels`` voxels into voxels
 brighter than the half-way level between the vessel mean and the tissue just outside it (the
-half-maximum rule for a blurred edge). Last, enclosed holes (noise dips in the lumen) are filled.
+half-maximum rule for a blurred edge). Last, enclosed holes (noise dips in the lumen) are filled,
+in 3D and, where a vessel leaves the scan, in the face slices.
 
 The flood fill comes from scikit-image and the morphology from ``scipy.ndimage``; only the seed
 statistics, the rim rule and the checks that make the result trustworthy are written here.
@@ -126,6 +127,7 @@ def region_growing(
         report(0.8, "partial-volume rim added")
     if params.fill_holes:
         region[box] = ndimage.binary_fill_holes(region[box])
+        _fill_holes_on_faces(region)
     report(0.9, "holes filled")
 
     count = int(np.count_nonzero(region))
@@ -140,6 +142,21 @@ def region_growing(
         )
     report(1.0, f"{count} voxels")
     return LabelMap(region.astype(np.uint8), volume.spacing_mm, volume.origin_mm, volume.direction)
+
+
+def _fill_holes_on_faces(region: np.ndarray) -> None:
+    """Fill, in place, the 2D holes of the six boundary slices.
+
+    A noise dip in a vessel where it leaves the scan opens onto the volume's face, so 3D hole
+    filling cannot see it as enclosed; within the face slice it is.
+    """
+    for axis in range(3):
+        for index in (0, region.shape[axis] - 1):
+            face = np.take(region, index, axis=axis)
+            filled = ndimage.binary_fill_holes(face)
+            slicer = [slice(None)] * 3
+            slicer[axis] = index
+            region[tuple(slicer)] = filled
 
 
 def _bounding_box(mask: np.ndarray, *, margin: int) -> tuple[slice, slice, slice]:

@@ -19,7 +19,7 @@ depend on face order. Written here because no library does branch-aware clipping
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,8 +45,8 @@ class Cap:
     radius_mm: float
 
 
-def clip_and_cap(surface: SurfaceMesh, ends: Sequence[BranchEnd], *,
-                 params: CappingParams | None = None) -> tuple[SurfaceMesh, list[Cap]]:
+def clip_and_cap(surface: SurfaceMesh, ends: Sequence[BranchEnd], *, params: CappingParams | None = None,
+                 branch_points_mm: Mapping[str, np.ndarray] | None = None) -> tuple[SurfaceMesh, list[Cap]]:
     """Clip every open end perpendicular to its centerline, extend it if asked, and cap it flat.
 
     Parameters
@@ -57,6 +57,10 @@ def clip_and_cap(surface: SurfaceMesh, ends: Sequence[BranchEnd], *,
         The open ends, with the outward centerline tangent and the radius near each.
     params : CappingParams, optional
         Plane inset (in radii) and flow-extension length (in diameters).
+    branch_points_mm : mapping of branch name to ndarray (n, 3), optional
+        Centerline polylines ordered towards their open ends. When given, each plane is
+        perpendicular to the centerline where it cuts (:func:`centerline_tangent_at`) rather
+        than to the end's own direction.
 
     Returns
     -------
@@ -80,7 +84,8 @@ def clip_and_cap(surface: SurfaceMesh, ends: Sequence[BranchEnd], *,
     vertices, faces = surface.vertices_mm, surface.faces
     caps: list[Cap] = []
     for end in ends:
-        vertices, faces, cap = _cut_extend_cap(vertices, faces, end, params)
+        polyline = None if branch_points_mm is None else branch_points_mm.get(end.branch)
+        vertices, faces, cap = _cut_extend_cap(vertices, faces, end, params, polyline)
         caps.append(cap)
     capped = SurfaceMesh(vertices, faces)
     return assign_cap_patches(capped, caps), caps
@@ -100,30 +105,84 @@ def assign_cap_patches(surface: SurfaceMesh, caps: Sequence[Cap]) -> SurfaceMesh
     return SurfaceMesh(surface.vertices_mm, surface.faces, patch, names)
 
 
-def cap_angles_deg(surface: SurfaceMesh, ends: Sequence[BranchEnd]) -> dict[str, float]:
-    """Angle (deg) between each cap's area-weighted normal and its end's centerline tangent."""
+def cap_angles_deg(surface: SurfaceMesh, tangents: dict[str, np.ndarray]) -> dict[str, float]:
+    """Angle (deg) between each cap's area-weighted normal and the centerline tangent at that cap.
+
+    ``tangents`` maps a cap's patch name to the unit tangent of the centerline where the cap is,
+    pointing out of the vessel (:func:`centerline_tangent_at`).
+    """
     corners = surface.vertices_mm[surface.faces]
     normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     angles = {}
-    for end in ends:
-        if end.patch not in surface.patch_names:
+    for patch, tangent in tangents.items():
+        if patch not in surface.patch_names:
             continue
-        mine = surface.face_patch == surface.patch_names.index(end.patch)
-        total = normals[mine].sum(axis=0)
-        cosine = float(total @ np.asarray(end.direction)) / max(float(np.linalg.norm(total)), 1e-12)
-        angles[end.patch] = float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
+        total = normals[surface.face_patch == surface.patch_names.index(patch)].sum(axis=0)
+        cosine = float(total @ tangent) / max(float(np.linalg.norm(total) * np.linalg.norm(tangent)), 1e-12)
+        angles[patch] = float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
     return angles
 
 
-def _cut_extend_cap(vertices: np.ndarray, faces: np.ndarray, end: BranchEnd,
-                    params: CappingParams) -> tuple[np.ndarray, np.ndarray, Cap]:
+def centerline_tangent_at(points_mm: np.ndarray, at_mm: np.ndarray, *, radius_mm: float) -> np.ndarray:
+    """Unit tangent of a branch centerline (n, 3, ordered towards its open end) where a cap is at ``at_mm``.
+
+    The flow through a cap runs along the stretch of vessel between the cap and the open end, so
+    the tangent is the principal axis (least-squares line) of the centerline from a quarter radius
+    behind ``at_mm`` to half a radius before the end; the last half radius is left out because a
+    skeleton bends towards the scan's edge there. A line fit ignores the sub-voxel wobble of a
+    skeleton. The tangent points towards the open end.
+    """
+    steps = np.linalg.norm(np.diff(points_mm, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    at = arc[int(np.argmin(np.linalg.norm(points_mm - at_mm, axis=1)))]
+    window = points_mm[(arc >= at - 0.25 * radius_mm) & (arc <= arc[-1] - 0.5 * radius_mm)]
+    if len(window) < 3:
+        window = points_mm[arc >= at - radius_mm]
+    if len(window) < 2:
+        window = points_mm[-2:]
+    _, _, axes = np.linalg.svd(window - window.mean(axis=0), full_matrices=False)
+    tangent = axes[0]
+    return tangent if tangent @ (points_mm[-1] - points_mm[0]) >= 0 else -tangent
+
+
+def _cut_extend_cap(vertices: np.ndarray, faces: np.ndarray, end: BranchEnd, params: CappingParams,
+                    polyline: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, Cap]:
+    """Cut, extend and cap one end, moving the plane towards the end until the cap is valid.
+
+    A plane at ``clip_inset_radii`` can fall across a junction when a branch is short (the
+    suprarenal trunk of a left-sided IVC): its cross-section is then not star-shaped around its
+    centroid and a fan cap would fold over itself. Insets down to half a radius are tried.
+    """
     direction = np.asarray(end.direction, dtype=float)
     length = float(np.linalg.norm(direction))
     if not np.isfinite(length) or length < 1e-9:
         raise InvalidInputError(f"end {end.patch}: the direction must be a non-zero vector")
     direction /= length
+    insets = [params.clip_inset_radii * 0.75**n for n in range(8)]
+    insets = [inset for inset in insets if inset >= 0.5] or [params.clip_inset_radii]
+    problem = ""
+    for inset in insets:
+        normal = direction
+        if polyline is not None:
+            at = np.asarray(end.point_mm) - inset * end.radius_mm * direction
+            normal = centerline_tangent_at(polyline, at, radius_mm=end.radius_mm)
+        try:
+            result = _cut_at(vertices, faces, end, normal, inset, params)
+        except EmptyResultError as error:
+            problem = str(error)
+            continue
+        if result is not None:
+            return result
+        problem = f"end {end.patch}: the cross-section is not star-shaped at any inset from {insets[0]:.2f} " \
+                  f"to {insets[-1]:.2f} radii"
+    raise EmptyResultError(problem)
+
+
+def _cut_at(vertices: np.ndarray, faces: np.ndarray, end: BranchEnd, direction: np.ndarray, inset_radii: float,
+            params: CappingParams) -> tuple[np.ndarray, np.ndarray, Cap] | None:
+    """Cut with the plane ``inset_radii`` inside the end; None when the fan cap would fold."""
     radius = end.radius_mm
-    origin = np.asarray(end.point_mm, dtype=float) - params.clip_inset_radii * radius * direction
+    origin = np.asarray(end.point_mm, dtype=float) - inset_radii * radius * direction
 
     # Triangles near this end: within a cylinder around the end's axis, from behind the plane to
     # well beyond the scan edge. Only these are cut; the rest of the vessel is kept whole.
@@ -131,8 +190,7 @@ def _cut_extend_cap(vertices: np.ndarray, faces: np.ndarray, end: BranchEnd,
     along = centroids @ direction
     radial = np.linalg.norm(centroids - along[:, None] * direction, axis=1)
     near = (radial < 2.5 * radius) & (along > -2.0 * radius)
-    beyond = near & (along > 0)
-    if not beyond.any():
+    if not (near & (along > 0)).any():
         raise EmptyResultError(f"end {end.patch}: the clipping plane cuts nothing; check the end point")
     # Vertices within a fifth of an edge of the plane are moved onto it, so the cut makes no slivers.
     vertices = vertices.copy()
@@ -152,6 +210,8 @@ def _cut_extend_cap(vertices: np.ndarray, faces: np.ndarray, end: BranchEnd,
     loop = _boundary_loop_near(vertices, faces, origin, radius, end.patch)
     points = vertices[loop]
     points = points - np.outer((points - origin) @ direction, direction)  # exactly on the plane
+    if not _star_shaped(points, direction):
+        return None
     vertices = vertices.copy()
     vertices[loop] = points
 
@@ -168,15 +228,20 @@ def _cut_extend_cap(vertices: np.ndarray, faces: np.ndarray, end: BranchEnd,
             new_vertices.append(shifted)
             new_faces.append(_strip(ring, next_ring))
             ring, count = next_ring, count + len(loop)
-        origin = origin + direction * extension_mm
     rim = np.concatenate(new_vertices)[ring]
     centre = rim.mean(axis=0)
     new_vertices.append(centre[None])
     new_faces.append(_fan(ring, count))
     cap_radius = float(np.linalg.norm(rim - centre, axis=1).max())
-    vertices = np.concatenate(new_vertices)
-    faces = np.concatenate(new_faces)
-    return vertices, faces, Cap(end.patch, centre, direction, cap_radius)
+    return np.concatenate(new_vertices), np.concatenate(new_faces), Cap(end.patch, centre, direction, cap_radius)
+
+
+def _star_shaped(loop_points: np.ndarray, direction: np.ndarray) -> bool:
+    """Whether the fan from the loop's centroid has every triangle facing along ``direction``."""
+    centre = loop_points.mean(axis=0)
+    a, b = np.roll(loop_points, -1, axis=0), loop_points
+    normals = np.cross(b - a, centre - a)
+    return bool(np.all(normals @ direction > 0))
 
 
 def _boundary_loop_near(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray, radius: float,
@@ -219,3 +284,4 @@ def _strip(ring: np.ndarray, next_ring: np.ndarray) -> np.ndarray:
 def _fan(ring: np.ndarray, centre: int) -> np.ndarray:
     """Triangles closing a boundary ring around a centre vertex, oriented like the surface."""
     return np.column_stack([np.roll(ring, -1), ring, np.full(len(ring), centre)])
+

@@ -1,0 +1,144 @@
+"""Isotropic remeshing to a target edge length for the volume mesher, keeping the patches (pymeshlab).
+
+MeshLab's explicit isotropic remeshing (``meshing_isotropic_explicit_remeshing``: split long
+edges, collapse short ones, flip towards valence 6, tangential smoothing, reprojection onto the
+input) runs with an absolute target length (``pymeshlab.PureValue``). Edges whose dihedral angle
+is sharper than ``feature_angle_deg`` are kept as features, so the ~90° rim where a planar cap
+meets the wall stays where it was and no triangle straddles it.
+
+Patches ride along as a MeshLab per-face scalar: a split copies it to both halves, so every new
+triangle carries the patch of the old triangle it came from. A check then restores planar patches
+(caps) exactly: a triangle labelled with a cap that does not lie on the cap's plane goes to the
+nearest other patch, and an unlabelled triangle lying on the plane, inside the old cap, joins it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymeshlab
+from scipy.spatial import cKDTree
+
+from ivccommon.errors import EmptyResultError
+from ivccommon.schemas import RemeshParams
+from ivccommon.surface.mesh import SurfaceMesh
+from ivccommon.surface.reconstruction import is_closed_manifold
+
+#: A patch is planar when its vertices lie within this distance (mm) of their best-fit plane.
+PLANE_TOLERANCE_MM = 1e-3
+
+
+def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Centroid, unit normal and largest deviation (mm) of the best-fit plane of ``points``."""
+    centre = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
+    normal = vt[2]
+    return centre, normal, float(np.abs((points - centre) @ normal).max())
+
+
+def _inside_triangles_2d(points: np.ndarray, triangles: np.ndarray, tol: float) -> np.ndarray:
+    """Whether each 2D point (p, 2) lies in any of the 2D triangles (t, 3, 2), within ``tol`` mm."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    ab, ac = b - a, c - a
+    orientation = np.sign(ab[:, 0] * ac[:, 1] - ab[:, 1] * ac[:, 0])
+    inside = np.zeros(len(points), bool)
+    for start in range(0, len(points), 256):
+        p = points[start : start + 256, None, :]
+        signs = []
+        for u, w in ((a, b), (b, c), (c, a)):
+            edge = w - u
+            length = np.maximum(np.linalg.norm(edge, axis=1), 1e-300)
+            signs.append((edge[:, 0] * (p[..., 1] - u[:, 1]) - edge[:, 1] * (p[..., 0] - u[:, 0])) / length)
+        signs = np.stack(signs)
+        inside[start : start + 256] = (signs * orientation[None, None, :] >= -tol).all(axis=0).any(axis=1)
+    return inside
+
+
+def repair_planar_patches(reference: SurfaceMesh, surface: SurfaceMesh) -> SurfaceMesh:
+    """Make every planar patch of ``reference`` (except ``wall``) exactly the triangles of ``surface`` on it.
+
+    For each patch of ``reference`` whose vertices lie on one plane (within
+    :data:`PLANE_TOLERANCE_MM`): triangles of ``surface`` labelled with it but not lying on that
+    plane get the patch of the nearest ``reference`` triangle of another patch (by centroid); and
+    triangles lying on the plane whose centroid falls inside the reference patch get it. Both
+    surfaces must share ``patch_names``; vertices in LPS mm.
+    """
+    if surface.patch_names != reference.patch_names:
+        raise ValueError("repair_planar_patches needs two surfaces with the same patch_names")
+    patch = surface.face_patch.copy()
+    new_corners = surface.vertices_mm[surface.faces]
+    new_centroids = new_corners.mean(axis=1)
+    old_centroids = reference.vertices_mm[reference.faces].mean(axis=1)
+    for index, name in enumerate(reference.patch_names):
+        old = reference.face_patch == index
+        if name == "wall" or not old.any() or old.all():
+            continue
+        old_corners = reference.vertices_mm[reference.faces[old]]
+        centre, normal, deviation = _plane(old_corners.reshape(-1, 3))
+        if deviation > PLANE_TOLERANCE_MM:
+            continue
+        on_plane = (np.abs((new_corners - centre) @ normal) <= PLANE_TOLERANCE_MM).all(axis=1)
+        stray = (patch == index) & ~on_plane
+        if stray.any():
+            others = np.flatnonzero(~old)
+            _, nearest = cKDTree(old_centroids[others]).query(new_centroids[stray])
+            patch[stray] = reference.face_patch[others[nearest]]
+        candidates = np.flatnonzero(on_plane & (patch != index))
+        if len(candidates):
+            u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+            u /= np.linalg.norm(u)
+            basis = np.stack([u, np.cross(normal, u)], axis=1)
+            inside = _inside_triangles_2d((new_centroids[candidates] - centre) @ basis,
+                                          (old_corners - centre) @ basis, PLANE_TOLERANCE_MM)
+            patch[candidates[inside]] = index
+    return SurfaceMesh(surface.vertices_mm, surface.faces, patch, surface.patch_names)
+
+
+def remesh_isotropic(surface: SurfaceMesh, params: RemeshParams | None = None) -> SurfaceMesh:
+    """Remesh ``surface`` to edges of ``params.target_edge_mm`` (mm), keeping its patches.
+
+    Parameters
+    ----------
+    surface : SurfaceMesh
+        Triangle surface in LPS mm, with its boundary patches (``wall``, caps).
+    params : RemeshParams, optional
+        ``target_edge_mm`` (None: return ``surface`` unchanged), ``iterations`` and
+        ``feature_angle_deg`` (dihedral angle above which an edge is kept as a feature).
+
+    Returns
+    -------
+    SurfaceMesh
+        New triangles with the same ``patch_names``; every triangle carries the patch of the old
+        triangle it was made from, and planar caps are restored exactly
+        (:func:`repair_planar_patches`). Closed and manifold when the input was.
+
+    Raises
+    ------
+    EmptyResultError
+        If remeshing removed every triangle, or opened or broke a closed manifold surface.
+    """
+    params = params or RemeshParams()
+    if params.target_edge_mm is None:
+        return surface
+    meshset = pymeshlab.MeshSet()
+    meshset.add_mesh(pymeshlab.Mesh(vertex_matrix=surface.vertices_mm, face_matrix=surface.faces,
+                                    f_scalar_array=surface.face_patch.astype(np.float64)))
+    meshset.meshing_isotropic_explicit_remeshing(
+        targetlen=pymeshlab.PureValue(params.target_edge_mm),
+        featuredeg=params.feature_angle_deg,
+        iterations=params.iterations,
+    )
+    meshset.meshing_remove_unreferenced_vertices()
+    mesh = meshset.current_mesh()
+    if mesh.face_number() == 0:
+        raise EmptyResultError("isotropic remeshing removed every triangle")
+    vertices, faces = mesh.vertex_matrix(), mesh.face_matrix().astype(np.int64)
+    if mesh.has_face_scalar():
+        patch = np.clip(np.rint(mesh.face_scalar_array()), 0, len(surface.patch_names) - 1).astype(np.int32)
+    else:  # older MeshLab builds that drop face attributes: nearest old triangle by centroid
+        old_centroids = surface.vertices_mm[surface.faces].mean(axis=1)
+        _, nearest = cKDTree(old_centroids).query(vertices[faces].mean(axis=1))
+        patch = surface.face_patch[nearest]
+    remeshed = repair_planar_patches(surface, SurfaceMesh(vertices, faces, patch, surface.patch_names))
+    if is_closed_manifold(surface) and not is_closed_manifold(remeshed):
+        raise EmptyResultError("isotropic remeshing did not keep the surface closed and manifold")
+    return remeshed
