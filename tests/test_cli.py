@@ -60,3 +60,23 @@ def test_installed_entry_point_has_useful_help():
     result = subprocess.run([sys.executable, "-m", "ivccommon.cli", "segment", "--help"], capture_output=True,
                             text=True, check=True)
     assert "--seed X,Y,Z" in result.stdout and "--window-sigma" in result.stdout and "LPS" in result.stdout
+
+
+def test_centerline_and_flow_extensions_from_the_command_line(tmp_path):
+    main(["phantom", "--out", str(tmp_path)])
+    info = json.loads((tmp_path / "phantom.json").read_text())
+    seed = ",".join(str(v) for v in info["seeds"]["ivc_infrarenal"])
+    label = tmp_path / "label.nrrd"
+    assert main(["segment", str(tmp_path / "ct.nrrd"), "--seed", seed, "--out", str(label)]) == 0
+    assert main(["centerline", str(label), "--out", str(tmp_path / "from_label" / "centerline.vtp")]) == 0
+    measured = json.loads((tmp_path / "from_label" / "measurements.json").read_text())
+    assert abs(measured["infrarenal"]["major_axis_mm"] - info["dimensions"]["ivc_major_axis_mm"]) < 1.0
+
+    surface = tmp_path / "surface.vtp"
+    assert main(["surface", str(label), "--out", str(surface), "--flow-extension-diameters", "1"]) == 0
+    quality = json.loads((tmp_path / "surface.json").read_text())
+    assert quality["watertight"] and len(quality["patches"]) == 6 and quality["patches"]["wall"] == 0
+    assert main(["centerline", str(surface), "--out", str(tmp_path / "from_surface" / "centerline.vtp")]) == 0
+    from_surface = json.loads((tmp_path / "from_surface" / "measurements.json").read_text())
+    # the capped, extended surface voxelized at 0.5 mm measures the same IVC
+    assert abs(from_surface["infrarenal"]["major_axis_mm"] - measured["infrarenal"]["major_axis_mm"]) < 1.0
