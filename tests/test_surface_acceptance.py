@@ -75,3 +75,21 @@ def test_idealized_resolution_is_coarsened_by_poisson_and_stays_close():
     assert max(quality.cap_angles_deg.values()) < 2.0
     assert quality.distance_to_truth_mm["mean"] < 0.5
     assert abs(found.measurements.infrarenal.major_axis_mm - phantom.info.dimensions.ivc_major_axis_mm) < 1.0
+
+
+def test_hc_smoothing_keeps_the_volume_where_laplacian_shrinks_it(patient_chain):
+    """Equal passes (10) on the segmented surface: HC within 1%, and under a third of Laplacian's change."""
+    from ivccommon.schemas import SmoothingParams
+    from ivccommon.surface.extraction import marching_cubes_surface
+    from ivccommon.surface.quality import surface_quality
+    from ivccommon.surface.smoothing import smooth_surface
+
+    phantom, _, _ = patient_chain
+    raw = marching_cubes_surface(phantom.truth)
+    before = surface_quality(raw).enclosed_volume_mm3
+    change = {}
+    for method in ("hc-laplacian", "laplacian"):
+        smoothed = smooth_surface(raw, params=SmoothingParams(method=method, iterations=10))
+        change[method] = abs(surface_quality(smoothed).enclosed_volume_mm3 / before - 1)
+    assert change["hc-laplacian"] < 0.01
+    assert change["hc-laplacian"] < change["laplacian"] / 3
