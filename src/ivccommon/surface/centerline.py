@@ -52,8 +52,6 @@ from __future__ import annotations
 
 import heapq
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,11 +62,12 @@ from skimage.morphology import skeletonize
 from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray, vtk_to_numpy
 from vtkmodules.vtkCommonCore import vtkPoints, vtkStringArray
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
-from vtkmodules.vtkIOXML import vtkXMLPolyDataReader, vtkXMLPolyDataWriter
+from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
 
 from ivccommon.errors import EmptyResultError, InvalidInputError
 from ivccommon.imaging.volume import LabelMap
 from ivccommon.schemas import BranchEnd, CenterlineParams, InfrarenalMeasurements, VesselMeasurements
+from ivccommon.surface.mesh import write_polydata
 
 _PAD_MM = 20.0
 _END_DIRECTION_MM = 8.0
@@ -943,7 +942,6 @@ def write_centerline(centerline: Centerline, path: str | Path) -> Path:
         raise InvalidInputError(f"a centerline file must end in .vtp, got {path.name!r}")
     if not centerline.branches:
         raise EmptyResultError("the centerline has no branch")
-    path.parent.mkdir(parents=True, exist_ok=True)
     pts = np.vstack([b.points_mm for b in centerline.branches])
     rad = np.concatenate([np.asarray(b.radius_mm, float) for b in centerline.branches])
     sizes = np.array([len(b.points_mm) for b in centerline.branches], np.int64)
@@ -974,21 +972,7 @@ def write_centerline(centerline: Centerline, path: str | Path) -> Path:
     if names:
         fd.AddArray(_doubles("JunctionPoints", np.array([centerline.junctions_mm[n] for n in names])))
     fd.AddArray(_strings("Warnings", centerline.warnings))
-    writer = vtkXMLPolyDataWriter()
-    writer.SetDataModeToAppended()
-    writer.SetCompressorTypeToZLib()
-    handle, temporary = tempfile.mkstemp(suffix=".vtp", dir=path.parent, prefix=f".{path.stem}.")
-    os.close(handle)
-    try:
-        writer.SetFileName(temporary)
-        writer.SetInputData(poly)
-        if writer.Write() != 1:
-            raise OSError(f"VTK could not write {path.name}")
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-    return path
+    return write_polydata(poly, path)
 
 
 def read_centerline(path: str | Path) -> Centerline:

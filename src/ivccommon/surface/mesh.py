@@ -117,18 +117,25 @@ def write_surface(surface: SurfaceMesh, path: str | Path) -> Path:
     suffix = path.suffix.lower()
     if suffix not in SURFACE_SUFFIXES:
         raise InvalidInputError(f"a surface file must end in .vtp or .stl, got {path.name!r}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    writer = vtkXMLPolyDataWriter() if suffix == ".vtp" else vtkSTLWriter()
     if suffix == ".vtp":
+        return write_polydata(to_polydata(surface), path)
+    writer = vtkSTLWriter()
+    writer.SetFileTypeToBinary()
+    return write_polydata(to_polydata(surface), path, writer=writer)
+
+
+def write_polydata(polydata: vtkPolyData, path: Path, *, writer=None) -> Path:
+    """Write ``polydata`` atomically (temporary file, then rename); VTP (zlib) unless a writer is given."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if writer is None:
+        writer = vtkXMLPolyDataWriter()
         writer.SetDataModeToAppended()
         writer.SetCompressorTypeToZLib()
-    else:
-        writer.SetFileTypeToBinary()
-    handle, temporary = tempfile.mkstemp(suffix=suffix, dir=path.parent, prefix=f".{path.stem}.")
+    handle, temporary = tempfile.mkstemp(suffix=path.suffix, dir=path.parent, prefix=f".{path.stem}.")
     os.close(handle)
     try:
         writer.SetFileName(temporary)
-        writer.SetInputData(to_polydata(surface))
+        writer.SetInputData(polydata)
         if writer.Write() != 1:
             raise OSError(f"VTK could not write {path.name}")
         os.replace(temporary, path)
