@@ -148,6 +148,19 @@ def test_seed_outside_the_volume_is_422_and_a_good_request_202(client, dicom_ser
     assert cancelled.status_code == 202 and cancelled.json()["state"] == "cancelled"
 
 
+def test_seed_in_air_is_422_before_any_job(client, tmp_path):
+    volume, _ = tube_volume()
+    array = volume.array.copy()
+    array[:, :, :8] = -1000  # air along one edge of the scan
+    paths = write_dicom_series(volume.with_array(array), tmp_path / "air")
+    study = upload(client, paths).json()
+    in_air = volume.index_to_world([2, 20, 15]).tolist()
+    response = client.post(f"/v1/studies/{study['id']}/segmentations",
+                           json={"segmentation": {"seeds_mm": [in_air]}}, headers=auth())
+    assert response.status_code == 422
+    assert "lies in air" in response.json()["detail"]
+
+
 def test_invalid_parameters_are_422(client, dicom_series):
     study = upload(client, dicom_series).json()
     url = f"/v1/studies/{study['id']}/segmentations"

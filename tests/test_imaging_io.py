@@ -505,3 +505,27 @@ def test_single_dicom_file_asks_for_directory(tmp_path):
     renamed = files[0].rename(tmp_path / "series" / "IM0001")  # no suffix: found by its preamble
     for path in (files[1], renamed):
         assert "directory" in _read_error(read_volume, path)
+
+
+@pytest.mark.parametrize("kind", ["nrrd-gzip", "nrrd-raw", "nifti", "dicom"])
+def test_read_k_slice_reads_one_slice_in_every_format(tmp_path, kind):
+    from ivccommon.imaging.io import read_k_slice
+
+    rng = np.random.default_rng(3)
+    volume = Volume(rng.integers(-1000, 1000, (6, 5, 7)).astype(np.int16), (0.8, 0.9, 1.5), np.array([1.0, 2, 3]))
+    if kind == "nrrd-gzip":
+        path = write_volume(volume, tmp_path / "ct.nrrd")
+    elif kind == "nrrd-raw":
+        path = tmp_path / "raw.nrrd"
+        nrrd.write(str(path), volume.array, {"encoding": "raw", "space": "left-posterior-superior",
+                                             "space directions": np.diag(volume.spacing_mm),
+                                             "space origin": volume.origin_mm}, index_order="C")
+    elif kind == "nifti":
+        path = write_volume(volume, tmp_path / "ct.nii.gz")
+    else:
+        write_dicom_series(volume, tmp_path / "series")
+        path = tmp_path / "series"
+    for k in (0, 3, 5):
+        assert np.array_equal(read_k_slice(path, k), volume.array[k])
+    with pytest.raises(ImageReadError, match="no slice 6"):
+        read_k_slice(path, 6)

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
+from ivccommon.imaging.io import write_volume
 from ivccommon.imaging.phantom import make_phantom, write_phantom
 from ivccommon.surface.mesh import read_surface
 from ivccommon.surface.quality import surface_quality
@@ -187,15 +188,28 @@ def test_bad_voxel_data_fails_the_job_and_the_worker_lives_on(service, phantom_s
     client, worker, worker_log = service
     phantom, slices = phantom_series
     nrrd_path = tmp_path / "broken.nrrd"
-    from ivccommon.imaging.io import write_volume
-
     write_volume(phantom.ct, nrrd_path)
     raw = nrrd_path.read_bytes()
     header_end = raw.index(b"\n\n") + 2
-    nrrd_path.write_bytes(raw[:header_end] + gzip.compress(b"\0" * 1000))  # header fine, voxels missing
-    files = [("files", ("broken.nrrd", nrrd_path.read_bytes(), "application/octet-stream"))]
-    study = client.post("/v1/studies", files=files, headers=auth()).json()
-    job = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
+    seed = phantom.info.seeds["ivc_infrarenal"]
+    seed_slice = int(round(phantom.ct.world_to_index(seed)[2]))
+    plane_bytes = phantom.ct.array[0].nbytes
+
+    def upload_nrrd(slices: int) -> dict:
+        """The phantom as a NRRD whose gzip voxel data stop after ``slices`` slices (header intact)."""
+        nrrd_path.write_bytes(raw[:header_end] + gzip.compress(phantom.ct.array[:slices].tobytes()))
+        files = [("files", ("broken.nrrd", nrrd_path.read_bytes(), "application/octet-stream"))]
+        response = client.post("/v1/studies", files=files, headers=auth())
+        assert response.status_code == 201, response.text  # headers are fine: the upload is kept
+        return response.json()
+
+    early = upload_nrrd(2)
+    refused = client.post(f"/v1/studies/{early['id']}/segmentations",
+                          json={"segmentation": {"seeds_mm": [seed]}}, headers=auth())
+    assert refused.status_code == 422 and "truncated" in refused.json()["detail"]  # seed slice unreadable
+    late = upload_nrrd(seed_slice + 5)  # the seed's slice reads, the rest does not: only the worker finds out
+    assert plane_bytes * (seed_slice + 5) < phantom.ct.array.nbytes
+    job = wait_for(client, segment(client, late["id"], seed)["id"], worker)
     assert job["state"] == "failed"
     assert job["error"].startswith("segment: could not read the voxel data"), job["error"]
 
@@ -205,8 +219,9 @@ def test_bad_voxel_data_fails_the_job_and_the_worker_lives_on(service, phantom_s
     files = [("files", ("air.nrrd", (tmp_path / "air.nrrd").read_bytes(), "application/octet-stream"))]
     air_study = client.post("/v1/studies", files=files, headers=auth()).json()
     seed_in_air = air.index_to_world([5, 60, 50]).tolist()
-    failed = wait_for(client, segment(client, air_study["id"], seed_in_air)["id"], worker)
-    assert failed["state"] == "failed" and "lies in air" in failed["error"], failed
+    refused = client.post(f"/v1/studies/{air_study['id']}/segmentations",
+                          json={"segmentation": {"seeds_mm": [seed_in_air]}}, headers=auth())
+    assert refused.status_code == 422 and "lies in air" in refused.json()["detail"]  # refused before queueing
     good = upload(client, slices)
     after = wait_for(client, segment(client, good["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
     assert after["state"] == "succeeded", worker_log.read_text()[-3000:]

@@ -13,7 +13,7 @@ from starlette.concurrency import run_in_threadpool
 from ivccommon.errors import ImageReadError
 from ivccommon.imaging.io import probe_volume
 from ivccommon.schemas import SegmentationRequest
-from ivccommon.segmentation.seeds import seed_indices
+from ivccommon.segmentation.seeds import check_seeds_not_in_air
 from services.api.deps import SessionDep, SettingsDep, TenantDep
 from services.api.routes.records import geometry_of, geometry_record, get_owned, job_public, study_public
 from services.api.schemas import ErrorPublic, JobPublic, StudyPublic
@@ -87,10 +87,10 @@ def get_study(study_id: str, session: SessionDep, tenant: TenantDep) -> StudyPub
 @router.post("/studies/{study_id}/segmentations", status_code=status.HTTP_202_ACCEPTED,
              response_model=JobPublic, responses={**ERRORS, 503: {"model": ErrorPublic}})
 def request_segmentation(study_id: str, body: SegmentationRequest, request: Request, response: Response,
-                         session: SessionDep, tenant: TenantDep) -> JobPublic:
-    """Queue segmentation, centerline and flow-ready surface; seeds are checked against the study's grid now."""
+                         settings: SettingsDep, session: SessionDep, tenant: TenantDep) -> JobPublic:
+    """Queue segmentation, centerline and flow-ready surface; seeds are checked (inside the grid, not in air) now."""
     study = get_owned(session, Study, study_id, tenant)
-    seed_indices(geometry_of(study), body.segmentation.seeds_mm)
+    check_seeds_not_in_air(settings.study_dir / study.relative_path, geometry_of(study), body.segmentation.seeds_mm)
     job = Job(id=new_id(), tenant=tenant, study_id=study.id, kind="segmentation", stages=SEGMENTATION_STAGES,
               request=body.model_dump(mode="json"), task_ids=[new_id() for _ in SEGMENTATION_STAGES])
     session.add(job)

@@ -45,6 +45,7 @@ from ivccommon.imaging.volume import LabelMap, Volume, VolumeGeometry
 __all__ = [
     "MAX_VOXELS",
     "probe_volume",
+    "read_k_slice",
     "read_dicom_series",
     "read_label_map",
     "read_volume",
@@ -480,6 +481,79 @@ def _scan_dicom_series(directory: Path, series_uid: str | None) -> tuple[list[_S
     first = ordered[0]
     geometry = VolumeGeometry((first.columns, first.rows, len(ordered)), spacing, first.position, direction)
     return ordered, geometry
+
+
+def read_k_slice(path: str | Path, k: int) -> np.ndarray:
+    """One slice ``k`` of a volume, shape (nj, ni), values as :func:`read_volume` gives them.
+
+    Reads only that slice where the format allows: one DICOM file, a seek into a raw or gzip
+    NRRD, a lazy NIfTI slice. So the API can look at a seed's neighbourhood in little memory.
+    """
+    path = Path(path)
+    if path.is_dir():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ordered, geometry = _scan_dicom_series(path, None)
+            _check_slice_index(k, geometry, path.name)
+            return _stack_pixels([ordered[k]])[0]
+    name = path.name.lower()
+    if name.endswith(_NIFTI_SUFFIXES):
+        image, _, geometry = _open_nifti(path)
+        _check_slice_index(k, geometry, path.name)
+        return np.asarray(image.dataobj[:, :, k]).T
+    if name.endswith(".nrrd"):
+        geometry = _nrrd_geometry(path)
+        _check_slice_index(k, geometry, path.name)
+        plane = _nrrd_slice(path, k, geometry)
+        if plane is not None:
+            return plane
+    return read_volume(path).array[k]
+
+
+_NRRD_TYPES = {
+    **dict.fromkeys(("signed char", "int8", "int8_t"), "i1"),
+    **dict.fromkeys(("uchar", "unsigned char", "uint8", "uint8_t"), "u1"),
+    **dict.fromkeys(("short", "short int", "signed short", "signed short int", "int16", "int16_t"), "i2"),
+    **dict.fromkeys(("ushort", "unsigned short", "unsigned short int", "uint16", "uint16_t"), "u2"),
+    **dict.fromkeys(("int", "signed int", "int32", "int32_t"), "i4"),
+    **dict.fromkeys(("uint", "unsigned int", "uint32", "uint32_t"), "u4"),
+    **dict.fromkeys(("longlong", "long long", "long long int", "signed long long", "int64", "int64_t"), "i8"),
+    **dict.fromkeys(("ulonglong", "unsigned long long", "unsigned long long int", "uint64", "uint64_t"), "u8"),
+    "float": "f4",
+    "double": "f8",
+}
+
+
+def _nrrd_slice(path: Path, k: int, geometry: VolumeGeometry) -> np.ndarray | None:
+    """Slice ``k`` of an attached raw or gzip NRRD by seeking; None for other layouts."""
+    import gzip
+
+    with path.open("rb") as handle:
+        header = nrrd.read_header(handle)
+        code = _NRRD_TYPES.get(str(header.get("type", "")).strip().lower())
+        encoding = str(header.get("encoding", "")).strip().lower()
+        if code is None or "data file" in header or "datafile" in header or encoding not in ("raw", "gzip", "gz"):
+            return None
+        order = "<" if str(header.get("endian", "little")).lower() == "little" else ">"
+        dtype = np.dtype(order + code)
+        ni, nj, _ = geometry.shape_ijk
+        plane_bytes = ni * nj * dtype.itemsize
+        skip = int(header.get("byte skip", 0) or 0)
+        data = handle if encoding == "raw" else gzip.GzipFile(fileobj=handle)
+        try:
+            data.seek(skip + k * plane_bytes, os.SEEK_CUR if encoding == "raw" else os.SEEK_SET)
+            raw = data.read(plane_bytes)
+        except (OSError, EOFError) as exc:
+            raise ImageReadError(f"could not read slice {k} of {path.name} ({type(exc).__name__}); "
+                                 "the file may be truncated or corrupt") from exc
+    if len(raw) != plane_bytes:
+        raise ImageReadError(f"{path.name} ends before slice {k}; the file is truncated")
+    return _native(np.frombuffer(raw, dtype=dtype).reshape(nj, ni))
+
+
+def _check_slice_index(k: int, geometry: VolumeGeometry, name: str) -> None:
+    if not 0 <= k < geometry.shape_ijk[2]:
+        raise ImageReadError(f"{name} has {geometry.shape_ijk[2]} slices; there is no slice {k}")
 
 
 def probe_volume(path: str | Path) -> VolumeGeometry:

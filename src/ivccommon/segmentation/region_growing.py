@@ -26,12 +26,9 @@ from skimage.morphology import flood
 from ivccommon.errors import EmptyResultError, SeedError
 from ivccommon.imaging.volume import LabelMap, Volume
 from ivccommon.schemas import RegionGrowingParams
-from ivccommon.segmentation.seeds import seed_indices
+from ivccommon.segmentation.seeds import refuse_seed_in_air, seed_indices
 
 ProgressCallback = Callable[[float, str], None]
-
-AIR_HU = -500.0
-"""Mean seed-neighbourhood intensity (HU) below which a seed is taken to lie in air or lung."""
 
 
 def seed_window(volume: Volume, seeds_kji: np.ndarray, params: RegionGrowingParams) -> tuple[float, float, float]:
@@ -51,12 +48,7 @@ def seed_window(volume: Volume, seeds_kji: np.ndarray, params: RegionGrowingPara
         dist_mm = np.linalg.norm((grid - seed) * spacing_kji, axis=-1)
         inside = dist_mm <= max(params.neighbourhood_radius_mm, float(spacing_kji.max()))
         values = block[inside]
-        mean = float(values.mean())
-        if mean < AIR_HU:
-            raise SeedError(
-                f"seed at voxel (i, j, k) = {tuple(int(v) for v in seed[::-1])} lies in air "
-                f"(mean {mean:.0f} HU around it); place seeds inside the contrast-filled vein"
-            )
+        refuse_seed_in_air(seed, float(values.mean()))
         samples.append(values)
     pooled = np.concatenate(samples)
     mean, std = float(pooled.mean()), float(pooled.std())

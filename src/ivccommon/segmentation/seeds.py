@@ -12,6 +12,9 @@ import numpy as np
 from ivccommon.errors import SeedError
 from ivccommon.imaging.volume import Volume, VolumeGeometry
 
+AIR_HU = -500.0
+"""Mean seed-neighbourhood intensity (HU) below which a seed is taken to lie in air or lung."""
+
 
 def seed_indices(volume: Volume | VolumeGeometry, seeds_mm: Sequence[Sequence[float]]) -> np.ndarray:
     """Voxel indices (k, j, i) of seed points given in LPS mm; shape (n, 3), int.
@@ -38,6 +41,33 @@ def seed_indices(volume: Volume | VolumeGeometry, seeds_mm: Sequence[Sequence[fl
         i, j, k = np.rint(index).astype(int)
         rows.append((k, j, i))
     return np.asarray(rows, dtype=int)
+
+
+def refuse_seed_in_air(seed_kji: np.ndarray, mean_hu: float) -> None:
+    """Raise SeedError when the mean intensity around a seed (HU) is that of air."""
+    if mean_hu < AIR_HU:
+        raise SeedError(
+            f"seed at voxel (i, j, k) = {tuple(int(v) for v in seed_kji[::-1])} lies in air "
+            f"(mean {mean_hu:.0f} HU around it); place seeds inside the contrast-filled vein"
+        )
+
+
+def check_seeds_not_in_air(image_path, geometry: VolumeGeometry, seeds_mm: Sequence[Sequence[float]], *,
+                           radius_mm: float = 2.0) -> None:
+    """Refuse seeds in air by reading only their slices of the image at ``image_path`` (any format).
+
+    For the API, which checks a request before queueing it without loading the volume; the disc
+    of ``radius_mm`` in the seed's slice is averaged.
+    """
+    from ivccommon.imaging.io import read_k_slice
+
+    di, dj, _ = geometry.spacing_mm
+    for seed in seed_indices(geometry, seeds_mm):
+        k, j, i = (int(v) for v in seed)
+        plane = read_k_slice(image_path, k)
+        rows, columns = np.ogrid[: plane.shape[0], : plane.shape[1]]
+        disc = ((rows - j) * dj) ** 2 + ((columns - i) * di) ** 2 <= max(radius_mm, di, dj) ** 2
+        refuse_seed_in_air(seed, float(plane[disc].mean()))
 
 
 def _fmt(point: np.ndarray) -> str:
