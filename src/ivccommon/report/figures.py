@@ -99,7 +99,7 @@ def surface_figure(surface: SurfaceMesh, path: str | Path, *, title: str = "") -
                    for i in range(len(surface.patch_names))]
         figure.legend(handles, surface.patch_names, loc="lower center", ncol=min(6, len(handles)), fontsize=8)
     figure.suptitle(title or "vessel surface")
-    figure.tight_layout()
+    figure.tight_layout(rect=(0, 0.05 if len(surface.patch_names) > 1 else 0, 1, 1))
     return _save(figure, path)
 
 
