@@ -529,3 +529,14 @@ def test_read_k_slice_reads_one_slice_in_every_format(tmp_path, kind):
         assert np.array_equal(read_k_slice(path, k), volume.array[k])
     with pytest.raises(ImageReadError, match="no slice 6"):
         read_k_slice(path, 6)
+
+
+def test_dicom_missing_slice_resampled_on_request(tmp_path):
+    files = _write_series(tmp_path / "series")
+    files[4].unlink()
+    assert "resample_uneven" in _read_error(read_volume, tmp_path / "series")
+    with pytest.warns(io.SliceResampledWarning) as record:
+        back = read_volume(tmp_path / "series", resample_uneven=True)
+    assert all("SECRET" not in str(w.message).upper() for w in record)
+    assert back.array.shape == (NK, NJ, NI)
+    assert back.spacing_mm[2] == pytest.approx(2.5)

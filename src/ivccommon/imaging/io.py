@@ -7,7 +7,11 @@ Libraries
 - ``nibabel`` reads and writes NIfTI-1 (``.nii``, ``.nii.gz``). NIfTI stores a RAS affine and
   ``(i, j, k)`` arrays; both are converted here to the LPS ``(k, j, i)`` convention of
   :class:`~ivccommon.imaging.volume.Volume`.
-- ``pydicom`` reads and writes DICOM series (one file per slice, CT Image Storage on write).
+- ``pydicom`` reads and writes DICOM series (one file per slice, CT Image Storage on write) and
+  reads enhanced multi-frame CT (one file, per-frame functional groups). Compressed transfer
+  syntaxes (RLE, JPEG baseline/extended/lossless, JPEG-LS, JPEG 2000) are decoded by the pydicom
+  pixel-data plugins ``pylibjpeg`` (+ ``pylibjpeg-libjpeg``, ``-openjpeg``, ``-rle``) and
+  ``pyjpegls``, which are project dependencies.
 
 Every read failure raises :class:`~ivccommon.errors.ImageReadError` with a message that names the
 file (by file name) and says what to do. Messages never contain DICOM tag values that could
@@ -44,6 +48,7 @@ from ivccommon.imaging.volume import LabelMap, Volume, VolumeGeometry
 
 __all__ = [
     "MAX_VOXELS",
+    "SliceResampledWarning",
     "probe_volume",
     "read_k_slice",
     "read_dicom_series",
@@ -75,6 +80,11 @@ _RAS_LPS = np.diag([-1.0, -1.0, 1.0, 1.0])
 _HU_OFFSET = 1024  # stored DICOM value = HU + 1024 on write
 _ORIENTATION_TOL = 1e-4  # slices' ImageOrientationPatient must agree within this
 _ORTHO_TOL = 1e-3  # how far from orthonormal a file's axes may be before we refuse them
+_MAX_RESAMPLE_GAP = 3.0  # resample_uneven fills gaps of at most this many usual slice gaps
+
+
+class SliceResampledWarning(UserWarning):
+    """A DICOM series with missing or unevenly spaced slices was interpolated onto a regular grid."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -82,7 +92,7 @@ _ORTHO_TOL = 1e-3  # how far from orthonormal a file's axes may be before we ref
 # --------------------------------------------------------------------------------------------
 
 
-def read_volume(path: str | Path) -> Volume:
+def read_volume(path: str | Path, *, resample_uneven: bool = False) -> Volume:
     """Read a CT volume from a NRRD or NIfTI file or a DICOM series directory.
 
     Parameters
@@ -90,6 +100,9 @@ def read_volume(path: str | Path) -> Volume:
     path : str or Path
         A directory (read as a DICOM series, see :func:`read_dicom_series`), a ``.nrrd`` /
         ``.nhdr`` file or a ``.nii`` / ``.nii.gz`` file.
+    resample_uneven : bool
+        For a DICOM series with missing or unevenly spaced slices: interpolate it onto a
+        regular grid (see :func:`read_dicom_series`) instead of refusing it.
 
     Returns
     -------
@@ -108,7 +121,7 @@ def read_volume(path: str | Path) -> Volume:
         raise ImageReadError(f"{path.name or path} does not exist; give the path of a NRRD or NIfTI "
                              "file or of a DICOM series directory")
     if path.is_dir():
-        return read_dicom_series(path)
+        return read_dicom_series(path, resample_uneven=resample_uneven)
     name = path.name.lower()
     if name.endswith(_NRRD_SUFFIXES):
         return _read_nrrd(path)
@@ -427,14 +440,22 @@ class _Slice:
     orientation: np.ndarray | None = None  # IOP, 6 values
     position: np.ndarray | None = None  # IPP, mm
     instance_number: int | None = None
+    frame: int | None = None  # frame index in a multi-frame file; None for a single-frame file
+    rescale: tuple[float, float] | None = None  # per-frame (slope, intercept) of a multi-frame file
 
 
-def read_dicom_series(directory: str | Path, *, series_uid: str | None = None) -> Volume:
-    """Read one DICOM image series (one file per slice) into a volume in LPS.
+def read_dicom_series(directory: str | Path, *, series_uid: str | None = None,
+                      resample_uneven: bool = False) -> Volume:
+    """Read one DICOM image series (one file per slice, or enhanced multi-frame) into a volume in LPS.
 
     The files of ``directory`` and of its immediate subdirectories are read; hidden files and
     ``DICOMDIR`` are skipped, non-image DICOM objects and localizers ignored. Slices are
     ordered by their position along the slice normal (never by file name or InstanceNumber).
+    An enhanced multi-frame file (e.g. Enhanced CT Image Storage) contributes one slice per
+    frame, placed by its per-frame functional groups (PlanePositionSequence,
+    PlaneOrientationSequence, PixelMeasuresSequence, PixelValueTransformationSequence, per
+    frame or shared); frames are checked exactly like the files of a classic series.
+    Compressed pixel data are decoded by the pydicom plugins (see the module docstring).
 
     Parameters
     ----------
@@ -442,6 +463,12 @@ def read_dicom_series(directory: str | Path, *, series_uid: str | None = None) -
         The series directory.
     series_uid : str, optional
         SeriesInstanceUID of the series to read when the directory holds several.
+    resample_uneven : bool
+        If False (default), missing or unevenly spaced slices are refused. If True, such a
+        series is interpolated linearly along the slice axis onto a regular grid at the median
+        slice gap, spanning the first to the last slice, and a :class:`SliceResampledWarning`
+        says so. Gaps wider than three usual gaps are still refused. Integer values are rounded
+        to the nearest integer after interpolation.
 
     Returns
     -------
@@ -464,36 +491,71 @@ def read_dicom_series(directory: str | Path, *, series_uid: str | None = None) -
     with warnings.catch_warnings():
         # pydicom warnings may quote tag values (patient data); keep them out of logs.
         warnings.simplefilter("ignore")
-        ordered, geometry = _scan_dicom_series(Path(directory), series_uid)
+        ordered, geometry, offsets = _scan_dicom_series(Path(directory), series_uid, resample_uneven)
         array = _stack_pixels(ordered)
+        if offsets is not None:
+            array = _resample_slices(array, offsets, geometry.shape_ijk[2], geometry.spacing_mm[2])
+    if offsets is not None:
+        gaps = np.diff(offsets)
+        warnings.warn(
+            f"the DICOM series has missing or unevenly spaced slices (gaps from {gaps.min():.4g} to "
+            f"{gaps.max():.4g} mm); its {len(offsets)} slices were resampled by linear interpolation along "
+            f"the slice axis onto {geometry.shape_ijk[2]} slices {geometry.spacing_mm[2]:.4g} mm apart",
+            SliceResampledWarning, stacklevel=2)
     return Volume(array, geometry.spacing_mm, geometry.origin_mm, geometry.direction)
 
 
-def _scan_dicom_series(directory: Path, series_uid: str | None) -> tuple[list[_Slice], VolumeGeometry]:
-    """The series' slices in spatial order and its grid, from the headers (pixel data deferred)."""
+def _scan_dicom_series(directory: Path, series_uid: str | None, resample_uneven: bool = False
+                       ) -> tuple[list[_Slice], VolumeGeometry, np.ndarray | None]:
+    """The series' slices in spatial order, its grid and, if it must be resampled, the slices'
+    offsets (mm) along the slice axis; from the headers (pixel data deferred)."""
     if not directory.is_dir():
         raise ImageReadError(f"{directory.name or directory} is not a directory of DICOM slices")
     slices = _read_dicom_headers(directory)
     chosen = _choose_series(slices, series_uid, directory.name)
+    items: list[_Slice] = []
     for item in chosen:
-        _parse_geometry(item)
-    ordered, direction, spacing = _series_geometry(chosen)
+        items.extend(_expand_slices(item))
+    if not items:
+        raise ImageReadError(f"{directory.name} holds no image frames other than localizers")
+    ordered, direction, spacing, offsets = _series_geometry(items, resample_uneven)
     first = ordered[0]
-    geometry = VolumeGeometry((first.columns, first.rows, len(ordered)), spacing, first.position, direction)
-    return ordered, geometry
+    nk = len(ordered) if offsets is None else int(round(float(offsets[-1]) / spacing[2])) + 1
+    _check_size((nk, first.rows, first.columns), "the series")
+    geometry = VolumeGeometry((first.columns, first.rows, nk), spacing, first.position, direction)
+    return ordered, geometry, offsets
+
+
+def _resample_slices(array: np.ndarray, offsets: np.ndarray, nk: int, step: float) -> np.ndarray:
+    """Linear interpolation along axis 0 from slices at ``offsets`` (increasing, mm) to ``nk``
+    slices ``step`` apart starting at offset 0."""
+    targets = np.arange(nk, dtype=float) * step
+    targets[-1] = offsets[-1]
+    upper = np.clip(np.searchsorted(offsets, targets, side="right"), 1, len(offsets) - 1)
+    lower = upper - 1
+    weights = np.clip((targets - offsets[lower]) / (offsets[upper] - offsets[lower]), 0.0, 1.0)
+    integral = np.issubdtype(array.dtype, np.integer)
+    out = np.empty((nk, *array.shape[1:]), dtype=array.dtype)
+    for k in range(nk):
+        w = float(weights[k])
+        plane = (1.0 - w) * array[lower[k]].astype(np.float64) + w * array[upper[k]].astype(np.float64)
+        out[k] = np.rint(plane) if integral else plane
+    return out
 
 
 def read_k_slice(path: str | Path, k: int) -> np.ndarray:
     """One slice ``k`` of a volume, shape (nj, ni), values as :func:`read_volume` gives them.
 
-    Reads only that slice where the format allows: one DICOM file, a seek into a raw or gzip
-    NRRD, a lazy NIfTI slice. So the API can look at a seed's neighbourhood in little memory.
+    Reads only that slice where the format allows: one DICOM file (one frame of a multi-frame
+    file; pydicom may still read the file's whole pixel data element, and for some compressed
+    syntaxes decode more than that frame), a seek into a raw or gzip NRRD, a lazy NIfTI slice.
+    So the API can look at a seed's neighbourhood in little memory.
     """
     path = Path(path)
     if path.is_dir():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            ordered, geometry = _scan_dicom_series(path, None)
+            ordered, geometry, _ = _scan_dicom_series(path, None)
             _check_slice_index(k, geometry, path.name)
             return _stack_pixels([ordered[k]])[0]
     name = path.name.lower()
@@ -556,7 +618,7 @@ def _check_slice_index(k: int, geometry: VolumeGeometry, name: str) -> None:
         raise ImageReadError(f"{name} has {geometry.shape_ijk[2]} slices; there is no slice {k}")
 
 
-def probe_volume(path: str | Path) -> VolumeGeometry:
+def probe_volume(path: str | Path, *, resample_uneven: bool = False) -> VolumeGeometry:
     """Check that ``path`` is a readable volume and return its grid, reading headers only.
 
     For the API, which must validate an upload of any size in little memory: DICOM headers are
@@ -572,13 +634,13 @@ def probe_volume(path: str | Path) -> VolumeGeometry:
     if path.is_dir():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return _scan_dicom_series(path, None)[1]
+            return _scan_dicom_series(path, None, resample_uneven)[1]
     name = path.name.lower()
     if path.is_file() and name.endswith(_NRRD_SUFFIXES):
         return _nrrd_geometry(path)
     if path.is_file() and name.endswith(_NIFTI_SUFFIXES):
         return _open_nifti(path)[2]
-    return read_volume(path).geometry  # raises the reader's own message for anything else
+    return read_volume(path, resample_uneven=resample_uneven).geometry  # the reader's own message otherwise
 
 
 def _candidate_files(directory: Path) -> Iterator[tuple[str, Path]]:
@@ -664,11 +726,11 @@ def _is_image_sop(ds: Dataset) -> bool:
     return "Rows" in ds or "Columns" in ds
 
 
-def _is_localizer(ds: Dataset, name: str) -> bool:
+def _is_localizer(ds: Dataset, name: str, keyword: str = "ImageType") -> bool:
     try:
-        image_type = ds.get("ImageType")
+        image_type = ds.get(keyword)
     except Exception as exc:
-        raise ImageReadError(f"{name}: unreadable ImageType ({type(exc).__name__})") from exc
+        raise ImageReadError(f"{name}: unreadable {keyword} ({type(exc).__name__})") from exc
     if image_type is None:
         return False
     values = [image_type] if isinstance(image_type, str | bytes) else list(image_type)
@@ -723,7 +785,8 @@ def _floats(ds: Dataset, keyword: str, count: int, name: str) -> np.ndarray:
     return result
 
 
-def _parse_geometry(item: _Slice) -> None:
+def _parse_size(item: _Slice) -> int:
+    """Rows, Columns and greyscale checked; returns NumberOfFrames."""
     ds, name = item.ds, item.name
     try:
         item.rows = int(ds.Rows)
@@ -737,11 +800,86 @@ def _parse_geometry(item: _Slice) -> None:
         frames = int(ds.get("NumberOfFrames", 1) or 1)
     with contextlib.suppress(Exception):
         samples = int(ds.get("SamplesPerPixel", 1) or 1)
-    if frames > 1:
-        raise ImageReadError(f"{name} is a multi-frame (enhanced) DICOM image, which is not supported; "
-                             "export the series as one file per slice")
     if samples != 1:
         raise ImageReadError(f"{name} is a colour image; only greyscale (CT/MR) slices are supported")
+    return frames
+
+
+def _expand_slices(item: _Slice) -> list[_Slice]:
+    """A single-frame file as one slice; an enhanced multi-frame file as one slice per frame."""
+    frames = _parse_size(item)
+    ds = item.ds
+    if "PerFrameFunctionalGroupsSequence" not in ds:
+        if frames > 1:
+            raise ImageReadError(f"{item.name} is a multi-frame DICOM image without per-frame functional "
+                                 "groups, so its frames cannot be placed in space; export the series as one "
+                                 "file per slice or as an enhanced (multi-frame) CT")
+        _parse_geometry(item)
+        return [item]
+    return _frame_slices(item, frames)
+
+
+def _frame_slices(item: _Slice, frames: int) -> list[_Slice]:
+    ds, name = item.ds, item.name
+    try:
+        per_frame = list(ds.PerFrameFunctionalGroupsSequence)
+        shared_seq = ds.get("SharedFunctionalGroupsSequence")
+        shared = shared_seq[0] if shared_seq else None
+    except Exception as exc:
+        raise ImageReadError(f"{name} has unreadable functional groups ({type(exc).__name__})") from exc
+    if len(per_frame) != frames:
+        raise ImageReadError(f"{name} declares {frames} frames but has {len(per_frame)} per-frame functional "
+                             "group items; the file is inconsistent")
+    top_rescale = _rescale(ds, name)
+    slices: list[_Slice] = []
+    for index, groups in enumerate(per_frame):
+        frame_name = f"{name} frame {index + 1}"
+
+        def group(keyword: str, groups: Dataset = groups, frame_name: str = frame_name) -> Dataset | None:
+            for source in (groups, shared):
+                try:
+                    if source is not None and keyword in source and len(source[keyword].value):
+                        return source[keyword].value[0]
+                except Exception as exc:
+                    raise ImageReadError(f"{frame_name} has an unreadable {keyword} "
+                                         f"({type(exc).__name__})") from exc
+            return None
+
+        frame_type = group("CTImageFrameTypeSequence") or group("MRImageFrameTypeSequence")
+        if frame_type is not None and _is_localizer(frame_type, frame_name, "FrameType"):
+            continue
+        found = {}
+        for keyword in ("PlanePositionSequence", "PlaneOrientationSequence", "PixelMeasuresSequence"):
+            found[keyword] = group(keyword)
+            if found[keyword] is None:
+                raise ImageReadError(f"{frame_name} lacks the {keyword} functional group, which is needed "
+                                     "to place the frame in space")
+        frame = _Slice(name=frame_name, ds=ds, rows=item.rows, columns=item.columns, frame=index,
+                       instance_number=index + 1)
+        frame.pixel_spacing = _floats(found["PixelMeasuresSequence"], "PixelSpacing", 2, frame_name)
+        if np.any(frame.pixel_spacing <= 0):
+            raise ImageReadError(f"{frame_name} has a non-positive PixelSpacing")
+        frame.orientation = _floats(found["PlaneOrientationSequence"], "ImageOrientationPatient", 6, frame_name)
+        frame.position = _floats(found["PlanePositionSequence"], "ImagePositionPatient", 3, frame_name)
+        transformation = group("PixelValueTransformationSequence")
+        frame.rescale = _rescale(transformation, frame_name) if transformation is not None else top_rescale
+        slices.append(frame)
+    return slices
+
+
+def _rescale(ds: Dataset, name: str) -> tuple[float, float]:
+    try:
+        slope = float(ds.get("RescaleSlope", 1) or 1)
+        intercept = float(ds.get("RescaleIntercept", 0) or 0)
+    except Exception as exc:
+        raise ImageReadError(f"{name} has an unreadable RescaleSlope/Intercept ({type(exc).__name__})") from exc
+    if not (np.isfinite(slope) and np.isfinite(intercept)):
+        raise ImageReadError(f"{name} has a non-finite RescaleSlope/Intercept")
+    return slope, intercept
+
+
+def _parse_geometry(item: _Slice) -> None:
+    ds, name = item.ds, item.name
     item.pixel_spacing = _floats(ds, "PixelSpacing", 2, name)
     if np.any(item.pixel_spacing <= 0):
         raise ImageReadError(f"{name} has a non-positive PixelSpacing")
@@ -752,8 +890,10 @@ def _parse_geometry(item: _Slice) -> None:
         item.instance_number = int(number) if number not in (None, "") else None
 
 
-def _series_geometry(items: list[_Slice]) -> tuple[list[_Slice], np.ndarray, tuple[float, float, float]]:
-    """Check consistency, order the slices; return them, the direction matrix and the spacing."""
+def _series_geometry(items: list[_Slice], resample_uneven: bool = False
+                     ) -> tuple[list[_Slice], np.ndarray, tuple[float, float, float], np.ndarray | None]:
+    """Check consistency, order the slices; return them, the direction matrix, the spacing and,
+    when uneven slices are to be resampled, their offsets (mm, increasing) along the slice axis."""
     sizes: dict[tuple[int, int], int] = {}
     for item in items:
         sizes[(item.rows, item.columns)] = sizes.get((item.rows, item.columns), 0) + 1
@@ -792,16 +932,27 @@ def _series_geometry(items: list[_Slice]) -> tuple[list[_Slice], np.ndarray, tup
     gaps = np.diff(along)
     if np.any(gaps < 1e-3):
         where = int(np.argmin(gaps))
+        same_file = ordered[where].ds is ordered[where + 1].ds
         raise ImageReadError(f"{ordered[where].name} and {ordered[where + 1].name} lie at the same position; "
-                             "the series has duplicate slices")
+                             "the series has duplicate slices" + (
+                                 " (a multi-frame file holding several stacks or time points is not supported)"
+                                 if same_file else ""))
     median = float(np.median(gaps))
     deviation = float(np.abs(gaps - median).max())
-    if deviation > max(0.01 * median, 0.01):
+    uneven = deviation > max(0.01 * median, 0.01)
+    if uneven:
         worst = int(np.argmax(np.abs(gaps - median)))
-        raise ImageReadError(
-            f"the series has missing or unevenly spaced slices: the gap between {ordered[worst].name} and "
-            f"{ordered[worst + 1].name} is {gaps[worst]:.4g} mm where the usual slice gap is {median:.4g} mm"
-        )
+        found = (f"the series has missing or unevenly spaced slices: the gap between {ordered[worst].name} and "
+                 f"{ordered[worst + 1].name} is {gaps[worst]:.4g} mm where the usual slice gap is {median:.4g} mm")
+        if not resample_uneven:
+            raise ImageReadError(f"{found}; supply the complete series, or ask for resampling "
+                                 "(resample_uneven) to interpolate it onto a regular grid")
+        widest = int(np.argmax(gaps))
+        if gaps[widest] > _MAX_RESAMPLE_GAP * median + 0.01:
+            raise ImageReadError(
+                f"the series has a gap of {gaps[widest]:.4g} mm between {ordered[widest].name} and "
+                f"{ordered[widest + 1].name}, more than {_MAX_RESAMPLE_GAP:g} times the usual slice gap of "
+                f"{median:.4g} mm; it is too large to fill by interpolation - supply the complete series")
 
     positions = np.asarray([item.position for item in ordered])
     offsets = positions - positions[0]
@@ -818,10 +969,16 @@ def _series_geometry(items: list[_Slice]) -> tuple[list[_Slice], np.ndarray, tup
     if all(n is not None for n in numbers) and all(a > b for a, b in zip(numbers, numbers[1:], strict=False)):
         ordered = ordered[::-1]  # keep the acquisition order: k then points against the normal
         normal = -normal
+        along = along[::-1]
     direction = np.column_stack([row_cosine, column_cosine, normal])
-    spacing = (float(first.pixel_spacing[1]), float(first.pixel_spacing[0]), span / (len(ordered) - 1))
+    offsets = None
+    step = span / (len(ordered) - 1)
+    if uneven:
+        offsets = np.abs(along - along[0])
+        step = span / max(1, int(round(span / median)))
+    spacing = (float(first.pixel_spacing[1]), float(first.pixel_spacing[0]), step)
     _check_size((len(ordered), first.rows, first.columns), "the series")
-    return ordered, direction, spacing
+    return ordered, direction, spacing, offsets
 
 
 def _fmt(values: np.ndarray) -> str:
@@ -831,25 +988,32 @@ def _fmt(values: np.ndarray) -> str:
 def _stack_pixels(ordered: list[_Slice]) -> np.ndarray:
     planes: list[np.ndarray] = []
     rescales: list[tuple[float, float]] = []
+    frames_used: dict[int, int] = {}
+    for item in ordered:
+        if item.frame is not None:
+            frames_used[id(item.ds)] = frames_used.get(id(item.ds), 0) + 1
+    decoded: dict[int, np.ndarray] = {}  # whole multi-frame files, decoded once
     for item in ordered:
         ds, name = item.ds, item.name
         try:
-            pixels = ds.pixel_array
+            if item.frame is None:
+                pixels = ds.pixel_array
+            elif frames_used[id(ds)] > 1:
+                if id(ds) not in decoded:
+                    decoded[id(ds)] = ds.pixel_array
+                whole = decoded[id(ds)]
+                pixels = whole[item.frame] if whole.ndim == 3 and item.frame < whole.shape[0] else whole
+            else:
+                from pydicom.pixels import pixel_array
+
+                pixels = pixel_array(ds, index=item.frame)
         except Exception as exc:
             raise ImageReadError(f"the pixel data of {name} cannot be decoded ({type(exc).__name__}); the "
                                  "file may be truncated, corrupt or use an unsupported compression") from exc
         if pixels.shape != (item.rows, item.columns):
             raise ImageReadError(f"the pixel data of {name} have shape {pixels.shape}, not "
-                                 f"{item.rows}x{item.columns}; only single-frame greyscale slices are "
-                                 "supported")
-        try:
-            slope = float(ds.get("RescaleSlope", 1) or 1)
-            intercept = float(ds.get("RescaleIntercept", 0) or 0)
-        except Exception as exc:
-            raise ImageReadError(f"{name} has an unreadable RescaleSlope/Intercept "
-                                 f"({type(exc).__name__})") from exc
-        if not (np.isfinite(slope) and np.isfinite(intercept)):
-            raise ImageReadError(f"{name} has a non-finite RescaleSlope/Intercept")
+                                 f"{item.rows}x{item.columns}; only greyscale images are supported")
+        slope, intercept = item.rescale if item.rescale is not None else _rescale(ds, name)
         planes.append(pixels)
         rescales.append((slope, intercept))
 
