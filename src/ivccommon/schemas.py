@@ -172,3 +172,94 @@ class SegmentationRequest(BaseModel):
 
     segmentation: SegmentationParams
     surface: SurfaceParams = Field(default_factory=SurfaceParams)
+
+
+class ScissorsParams(BaseModel):
+    """Parameters of :func:`intelligent_scissors` (livewire on marked slices, shape-based interpolation)."""
+
+    gradient_sigma_mm: float = Field(
+        0.8, gt=0, le=10, description="Gaussian sigma of the in-plane gradient magnitude, mm"
+    )
+    cost_scale: float = Field(
+        0.1, gt=0, le=10,
+        description="gradient scale G_s of the cost 1 / (1 + G / G_s), as a fraction of the slice's "
+        "99.5th-percentile gradient magnitude",
+    )
+    laplacian_weight: float = Field(
+        0.0, ge=0, lt=1, description="weight of the Laplacian-of-Gaussian zero-crossing cost term (0: none)"
+    )
+    snap_radius_mm: float = Field(
+        1.0, ge=0, le=10, description="each control point snaps to the cheapest pixel within this radius, mm"
+    )
+    min_area_mm2: float = Field(1.0, ge=0, description="refuse a traced contour enclosing less than this, mm²")
+
+
+class GradientGrowingParams(BaseModel):
+    """Parameters of :func:`gradient_growing` (HU for intensities, HU/mm for gradients, mm for lengths).
+
+    A voxel joins the core if it is connected to a seed, inside the (wide) intensity window and
+    its gradient magnitude is below ``threshold = clip(gradient_factor · G_seeds,
+    min_edge_fraction · G_edge, max_edge_fraction · G_edge)``, where ``G_seeds`` is the mean
+    gradient magnitude around the seeds (noise) and ``G_edge = (vessel_mean - tissue_hu) /
+    (sqrt(2π) · gradient_sigma_mm)`` the peak gradient of the vessel wall, or ``gradient_threshold``.
+    """
+
+    gradient_sigma_mm: float = Field(0.8, gt=0, le=10, description="Gaussian scale of the gradient magnitude, mm")
+    gradient_factor: float = Field(
+        3.0, gt=0, le=50, description="threshold as a multiple of the mean gradient magnitude at the seeds"
+    )
+    min_edge_fraction: float = Field(
+        0.15, ge=0, lt=1, description="lowest threshold as a fraction of the expected wall gradient"
+    )
+    max_edge_fraction: float = Field(
+        0.5, gt=0, le=1, description="highest threshold as a fraction of the expected wall gradient"
+    )
+    tissue_hu: float = Field(40.0, ge=-200, le=150, description="expected tissue around the vessel, HU (wall gradient)")
+    gradient_threshold: float | None = Field(
+        None, gt=0, description="explicit gradient-magnitude threshold, HU/mm; overrides the adaptive one"
+    )
+    window_sigma: float = Field(4.0, gt=0, le=20, description="half-width of the (wide) window in seed std devs")
+    neighbourhood_radius_mm: float = Field(2.0, gt=0, le=20, description="radius of the seed sample, mm")
+    lower_hu: float | None = Field(None, description="explicit lower bound (HU); overrides the adaptive one")
+    upper_hu: float | None = Field(None, description="explicit upper bound (HU); overrides the adaptive one")
+    connectivity: int = Field(6, description="6 (faces) or 26 (faces, edges, corners)")
+    fill_holes: bool = Field(True, description="fill cavities enclosed by the region")
+    boundary_voxels: int = Field(
+        3, ge=0, le=10, description="rim growth past the gradient stop, voxels (0: none); half-maximum rule"
+    )
+    boundary_level: float = Field(
+        0.5, gt=0, lt=1, description="rim threshold as a fraction from the tissue to the vessel mean"
+    )
+    max_volume_fraction: float = Field(
+        0.3, gt=0, le=1, description="refuse a region larger than this fraction of the volume (a leak)"
+    )
+    min_voxels: int = Field(20, ge=1, description="refuse a region smaller than this")
+
+    @model_validator(mode="after")
+    def _check(self) -> GradientGrowingParams:
+        if self.connectivity not in (6, 26):
+            raise ValueError("connectivity must be 6 or 26")
+        if self.lower_hu is not None and self.upper_hu is not None and self.lower_hu >= self.upper_hu:
+            raise ValueError("lower_hu must be below upper_hu")
+        if self.min_edge_fraction > self.max_edge_fraction:
+            raise ValueError("min_edge_fraction must not exceed max_edge_fraction")
+        return self
+
+
+class LevelSetParams(BaseModel):
+    """Parameters of :func:`level_set_refinement` (morphological geodesic active contour)."""
+
+    iterations: int = Field(30, ge=1, le=500, description="active-contour iterations")
+    smoothing: int = Field(1, ge=0, le=4, description="curvature smoothing passes per iteration")
+    balloon: float = Field(0.0, ge=-1, le=1, description="balloon force: > 0 inflates, < 0 deflates, 0 none")
+    edge_sigma_mm: float = Field(1.0, gt=0, le=10, description="Gaussian scale of the edge map, mm")
+    edge_alpha: float = Field(
+        100.0, gt=0, description="steepness of the inverse-gradient edge map (image scaled to 0..1 over the contrast)"
+    )
+    margin_mm: float = Field(5.0, ge=0, le=50, description="box around the initial label the contour works in, mm")
+    min_kept_fraction: float = Field(
+        0.3, gt=0, le=1, description="refuse a result keeping less than this fraction of the initial vessel"
+    )
+    other_component_fraction: float = Field(
+        0.25, gt=0, le=1, description="other pieces of the initial vessel are kept if at least this share of the main"
+    )

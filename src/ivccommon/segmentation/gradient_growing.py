@@ -1,0 +1,214 @@
+"""Seeded 3D region growing that stops on the gradient magnitude, for noisy scans.
+
+The paper's gradient-based region growing (Amira) grows like region growing but terminates on the
+magnitude of the intensity gradient, ``G = |∇I|``, rather than on intensity. Here ``G`` is the
+3D Gaussian-derivative gradient magnitude in HU/mm: each axis's derivative is a Gaussian
+derivative of scale ``gradient_sigma_mm`` converted to voxels per axis (the patient grid is
+0.87 × 0.87 × 1.5 mm), divided by that axis's spacing. This is what
+``scipy.ndimage.gaussian_gradient_magnitude`` computes, except that it works in voxel units and
+would weigh the 1.5 mm axis wrongly; ``generic_gradient_magnitude`` with the spacing-aware
+derivative keeps the same filter in mm.
+
+A voxel joins the core if it is connected to a seed (face connectivity by default), its intensity
+is inside a wide window ``mean ± window_sigma · std`` from the seeds (only to keep out bone, air
+and fat; the gradient does the stopping) and ``G`` is below an adaptive threshold::
+
+    threshold = clip(gradient_factor · G_seeds, min_edge_fraction · G_edge, max_edge_fraction · G_edge)
+
+``G_seeds`` is the mean ``G`` around the seeds, i.e. what the noise alone produces in the lumen;
+``G_edge = (vessel_mean - tissue_hu) / (sqrt(2π) · gradient_sigma_mm)`` is the peak gradient of
+a step from lumen to tissue seen at that scale. The noise term keeps the core connected through a
+noisy lumen; the clip keeps the threshold well below the wall whatever the noise is.
+
+Since ``G`` is high on both sides of the wall, the core stops about a ``gradient_sigma_mm`` inside
+the lumen. It is then grown on, as in :func:`region_growing`, by at most ``boundary_voxels``
+voxels into voxels brighter than the half-way level between the vessel and the tissue beyond the
+rim (the half-maximum rule), and enclosed holes are filled, in 3D and in the face slices.
+The seed window, rim step and hole filling are those of :mod:`region_growing`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from scipy import ndimage
+from skimage.morphology import flood
+
+from ivccommon.errors import EmptyResultError, SeedError
+from ivccommon.imaging.volume import LabelMap, Volume
+from ivccommon.schemas import GradientGrowingParams, RegionGrowingParams
+from ivccommon.segmentation.region_growing import _bounding_box, _fill_holes_on_faces, seed_window
+from ivccommon.segmentation.seeds import seed_indices
+
+ProgressCallback = Callable[[float, str], None]
+
+
+def gradient_magnitude_mm(array: np.ndarray, spacing_mm: Sequence[float], sigma_mm: float) -> np.ndarray:
+    """Gaussian-derivative gradient magnitude of ``array`` (k, j, i) in units per mm, float32.
+
+    ``spacing_mm`` is (di, dj, dk) as in :class:`Volume`; ``sigma_mm`` is converted per axis.
+    """
+    spacing_kji = np.asarray(spacing_mm, dtype=float)[::-1]
+    sigma_vox = sigma_mm / spacing_kji
+
+    def derivative(values, axis, output, mode, cval):
+        order = [0, 0, 0]
+        order[axis] = 1
+        result = ndimage.gaussian_filter(values, sigma_vox, order=order, output=output, mode=mode, cval=cval)
+        result /= spacing_kji[axis]
+        return result
+
+    return ndimage.generic_gradient_magnitude(
+        np.asarray(array, dtype=np.float32), derivative, output=np.float32, mode="nearest"
+    )
+
+
+def gradient_threshold(params: GradientGrowingParams, seed_gradient: float, vessel_mean: float) -> float:
+    """The stopping threshold on the gradient magnitude, HU/mm (see the module docstring)."""
+    if params.gradient_threshold is not None:
+        return float(params.gradient_threshold)
+    edge = max(vessel_mean - params.tissue_hu, 1.0) / (math.sqrt(2 * math.pi) * params.gradient_sigma_mm)
+    return float(np.clip(params.gradient_factor * seed_gradient, params.min_edge_fraction * edge,
+                         params.max_edge_fraction * edge))
+
+
+def gradient_growing(
+    volume: Volume,
+    seeds_mm: Sequence[Sequence[float]],
+    *,
+    params: GradientGrowingParams | None = None,
+    progress: ProgressCallback | None = None,
+) -> LabelMap:
+    """Segment the structure connected to the seeds, stopping where the gradient magnitude is high.
+
+    Parameters
+    ----------
+    volume : Volume
+        CT in HU, array shape (nk, nj, ni).
+    seeds_mm : sequence of (x, y, z)
+        Seed points in LPS mm, each inside the structure.
+    params : GradientGrowingParams, optional
+        Gradient scale and threshold, window, rim and safety limits; defaults as documented there.
+    progress : callable(fraction, message), optional
+        Called with a fraction in [0, 1] as the work advances.
+
+    Returns
+    -------
+    LabelMap
+        Label 1 on the grown region, 0 elsewhere, on the volume's grid.
+
+    Raises
+    ------
+    SeedError
+        A seed outside the volume, in air, outside its window or on an edge (gradient above threshold).
+    EmptyResultError
+        The region is smaller than ``min_voxels`` or larger than ``max_volume_fraction``.
+    """
+    params = params or GradientGrowingParams()
+    report = progress or (lambda fraction, message: None)
+    # seed_window with a one-sigma window gives the seeds' mean and std (and refuses seeds in air);
+    # the wide window of this method may exceed RegionGrowingParams' limit, so it is applied here.
+    rg_params = RegionGrowingParams(
+        window_sigma=1.0,
+        neighbourhood_radius_mm=params.neighbourhood_radius_mm,
+        connectivity=params.connectivity,
+        boundary_voxels=params.boundary_voxels,
+        boundary_level=params.boundary_level,
+    )
+    seeds = seed_indices(volume, seeds_mm)
+    one_sigma_lower, _, vessel_mean = seed_window(volume, seeds, rg_params)
+    std = vessel_mean - one_sigma_lower
+    lower = params.lower_hu if params.lower_hu is not None else vessel_mean - params.window_sigma * std
+    upper = params.upper_hu if params.upper_hu is not None else vessel_mean + params.window_sigma * std
+    report(0.1, f"window {lower:.0f} to {upper:.0f}")
+
+    gradient = gradient_magnitude_mm(volume.array, volume.spacing_mm, params.gradient_sigma_mm)
+    seed_gradient = _mean_around_seeds(gradient, seeds, volume.spacing_mm, params.neighbourhood_radius_mm)
+    threshold = gradient_threshold(params, seed_gradient, vessel_mean)
+    report(0.4, f"gradient threshold {threshold:.1f} HU/mm (seeds {seed_gradient:.1f} HU/mm)")
+
+    allowed = (volume.array >= lower) & (volume.array <= upper) & (gradient < threshold)
+    del gradient
+    for seed in seeds:
+        if not allowed[tuple(seed)]:
+            value = float(volume.array[tuple(seed)])
+            raise SeedError(
+                f"the voxel at a seed ({value:.0f} HU) is outside the window {lower:.0f}..{upper:.0f} or on an "
+                f"edge (gradient above {threshold:.1f} HU/mm); move the seed to the vessel's centre"
+            )
+    region = np.zeros(volume.array.shape, dtype=bool)
+    allowed_bytes = allowed.view(np.uint8)
+    flood_connectivity = 1 if params.connectivity == 6 else 3
+    for seed in seeds:
+        if not region[tuple(seed)]:
+            region |= flood(allowed_bytes, tuple(int(v) for v in seed), connectivity=flood_connectivity)
+    del allowed, allowed_bytes
+    report(0.6, "connected low-gradient core found")
+
+    structure = ndimage.generate_binary_structure(3, 1 if params.connectivity == 6 else 3)
+    box = _bounding_box(region, margin=2 * params.boundary_voxels + 3)
+    if params.boundary_voxels:
+        _grow_past_the_wall(volume.array[box], region[box], vessel_mean, upper, params, structure)
+        report(0.8, "rim added up to the half-maximum level")
+    if params.fill_holes:
+        region[box] = ndimage.binary_fill_holes(region[box])
+        _fill_holes_on_faces(region)
+    report(0.9, "holes filled")
+
+    count = int(np.count_nonzero(region))
+    if count < params.min_voxels:
+        raise EmptyResultError(
+            f"the region has only {count} voxels; check the seeds, or raise the gradient threshold "
+            f"({threshold:.1f} HU/mm)"
+        )
+    fraction = count / region.size
+    if fraction > params.max_volume_fraction:
+        raise EmptyResultError(
+            f"the region covers {100 * fraction:.0f}% of the volume, more than the limit of "
+            f"{100 * params.max_volume_fraction:.0f}%: it leaked out of the vessel; lower the gradient "
+            "threshold, narrow the window or move the seeds"
+        )
+    report(1.0, f"{count} voxels")
+    return LabelMap(region.astype(np.uint8), volume.spacing_mm, volume.origin_mm, volume.direction)
+
+
+def _mean_around_seeds(values: np.ndarray, seeds_kji: np.ndarray, spacing_mm: Sequence[float],
+                       radius_mm: float) -> float:
+    """Mean of ``values`` over the balls of ``radius_mm`` (at least one voxel) around the seeds."""
+    spacing_kji = np.asarray(spacing_mm, dtype=float)[::-1]
+    radius_vox = np.maximum(1, np.ceil(radius_mm / spacing_kji).astype(int))
+    radius = max(radius_mm, float(spacing_kji.max()))
+    samples = []
+    for seed in seeds_kji:
+        lo = np.maximum(seed - radius_vox, 0)
+        hi = np.minimum(seed + radius_vox + 1, values.shape)
+        grid = np.ogrid[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+        dist2 = sum(((axis - s) * d) ** 2 for axis, s, d in zip(grid, seed, spacing_kji, strict=True))
+        block = values[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+        samples.append(block[dist2 <= radius**2])
+    return float(np.concatenate(samples).mean())
+
+
+def _grow_past_the_wall(values: np.ndarray, core: np.ndarray, vessel_mean: float, upper: float,
+                        params: GradientGrowingParams, structure: np.ndarray) -> None:
+    """Grow ``core`` in place by up to ``boundary_voxels`` voxels above the half-maximum level.
+
+    Like the rim step of :func:`region_growing`, but the tissue level is sampled in a shell
+    beyond the rim (``boundary_voxels + 1`` to ``2 · boundary_voxels + 2`` voxels from the core):
+    the gradient stop leaves the core a few voxels inside the wall, where the shell right next to
+    it is still lumen. ``values`` and ``core`` are views of the same box.
+    """
+    reach = ndimage.binary_dilation(core, structure, iterations=params.boundary_voxels + 1)
+    shell = ndimage.binary_dilation(reach, structure, iterations=params.boundary_voxels + 1) & ~reach
+    if not shell.any():
+        return
+    tissue = float(np.median(values[shell]))
+    level = tissue + params.boundary_level * (vessel_mean - tissue)
+    allowed = (values >= level) & (values <= upper)
+    for _ in range(params.boundary_voxels):
+        added = ndimage.binary_dilation(core, structure) & allowed & ~core
+        if not added.any():
+            break
+        core |= added
