@@ -161,6 +161,22 @@ def test_seed_in_air_is_422_before_any_job(client, tmp_path):
     assert "lies in air" in response.json()["detail"]
 
 
+def test_scissors_requests_need_control_points_on_existing_slices(client, dicom_series):
+    study = upload(client, dicom_series).json()
+    url = f"/v1/studies/{study['id']}/segmentations"
+    square = [[-3.0, -3.0], [3.0, -3.0], [3.0, 3.0], [-3.0, 3.0]]
+    accepted = client.post(url, json={"segmentation": {"method": "intelligent-scissors",
+                                                       "control_points": {"5": square, "20": square}}},
+                           headers=auth())
+    assert accepted.status_code == 202, accepted.text
+    missing = client.post(url, json={"segmentation": {"method": "intelligent-scissors"}}, headers=auth())
+    assert missing.status_code == 422 and "control_points" in json.dumps(missing.json())
+    beyond = client.post(url, json={"segmentation": {"method": "intelligent-scissors",
+                                                     "control_points": {"5": square, "99": square}}},
+                         headers=auth())
+    assert beyond.status_code == 422 and "slice 99" in beyond.json()["detail"]
+
+
 def test_invalid_parameters_are_422(client, dicom_series):
     study = upload(client, dicom_series).json()
     url = f"/v1/studies/{study['id']}/segmentations"

@@ -80,3 +80,44 @@ def test_centerline_and_flow_extensions_from_the_command_line(tmp_path):
     from_surface = json.loads((tmp_path / "from_surface" / "measurements.json").read_text())
     # the capped, extended surface voxelized at 0.5 mm measures the same IVC
     assert abs(from_surface["infrarenal"]["major_axis_mm"] - measured["infrarenal"]["major_axis_mm"]) < 1.0
+
+
+@pytest.mark.parametrize("method", ["gradient-growing", "level-set"])
+def test_other_seeded_methods_from_the_command_line(tmp_path, method):
+    main(["phantom", "--out", str(tmp_path), "--noise-hu", "30"])
+    info = json.loads((tmp_path / "phantom.json").read_text())
+    seed = ",".join(str(v) for v in info["seeds"]["ivc_infrarenal"])
+    out = tmp_path / "label.nrrd"
+    assert main(["segment", str(tmp_path / "ct.nrrd"), "--method", method, "--seed", seed, "--out", str(out)]) == 0
+    label, truth = read_label_map(out).array > 0, read_label_map(tmp_path / "truth.nrrd").array > 0
+    assert 2 * (label & truth).sum() / (label.sum() + truth.sum()) > 0.9  # Dice
+
+
+def test_scissors_from_a_control_point_file_and_its_errors(tmp_path, capsys):
+    import numpy as np
+    from scipy import ndimage
+    from skimage import measure
+
+    main(["phantom", "--out", str(tmp_path)])
+    info = json.loads((tmp_path / "phantom.json").read_text())
+    truth = read_label_map(tmp_path / "truth.nrrd")
+    seed = np.asarray(info["seeds"]["ivc_infrarenal"])
+    seed_ijk = np.rint(truth.world_to_index(seed)).astype(int)
+    points = {}
+    for k in range(seed_ijk[2] - 10, seed_ijk[2] + 11, 5):  # five marked slices around the seed
+        components, _ = ndimage.label(truth.array[k])
+        ivc = components == components[seed_ijk[1], seed_ijk[0]]
+        contour = max(measure.find_contours(ivc.astype(float), 0.5), key=len)
+        picks = contour[np.linspace(0, len(contour) - 1, 4, endpoint=False).astype(int)]
+        points[str(k)] = [truth.index_to_world([i, j, k])[:2].tolist() for j, i in picks]
+    control = tmp_path / "points.json"
+    control.write_text(json.dumps(points))
+    out = tmp_path / "scissors.nrrd"
+    assert main(["segment", str(tmp_path / "ct.nrrd"), "--method", "intelligent-scissors",
+                 "--control-points", str(control), "--out", str(out)]) == 0
+    assert read_label_map(out).array.any()
+    assert main(["segment", str(tmp_path / "ct.nrrd"), "--method", "intelligent-scissors",
+                 "--out", str(out)]) == 2
+    assert "needs control_points" in capsys.readouterr().err
+    assert main(["segment", str(tmp_path / "ct.nrrd"), "--out", str(out)]) == 2  # region growing without seeds
+    assert "at least one seed" in capsys.readouterr().err

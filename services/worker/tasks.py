@@ -173,7 +173,8 @@ def _segment(context: StageContext) -> None:
     label = segment(volume, params, progress=lambda f, m: context.progress(0.2 + 0.7 * f, m))
     path = write_volume(label, context.workdir / "label.nrrd")
     context.save(path, kind="label", media_type="application/x-nrrd", parameters=params.model_dump())
-    picture = segmentation_figure(volume, label, context.workdir / "segmentation.png", point_mm=params.seeds_mm[0])
+    point = params.seeds_mm[0] if params.seeds_mm else None
+    picture = segmentation_figure(volume, label, context.workdir / "segmentation.png", point_mm=point)
     context.save(picture, kind="figure", media_type="image/png", parameters=params.model_dump())
 
 

@@ -116,12 +116,15 @@ def _first_validation_message(error: ValueError) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from ivccommon.imaging.phantom import ANATOMIES, RESOLUTIONS
-    from ivccommon.pipeline import SEGMENTATION_METHODS
     from ivccommon.schemas import (
         CappingParams,
         CenterlineParams,
+        GradientGrowingParams,
+        LevelSetParams,
         ReconstructionParams,
         RegionGrowingParams,
+        ScissorsParams,
+        SegmentationMethod,
         SmoothingParams,
     )
 
@@ -143,11 +146,17 @@ def build_parser() -> argparse.ArgumentParser:
                                   description="Segment the IVC and its tributaries into a label map; "
                                   "writes LABEL.png with slices through the first seed.")
     segment.add_argument("image", type=Path, help=".nrrd, .nii, .nii.gz or a DICOM series directory")
-    segment.add_argument("--seed", type=parse_point, action="append", required=True, metavar="X,Y,Z",
-                         help="seed point in mm (LPS), repeatable; e.g. --seed -25.5,10,-3")
-    segment.add_argument("--method", choices=list(SEGMENTATION_METHODS), default="region-growing")
+    segment.add_argument("--seed", type=parse_point, action="append", default=[], metavar="X,Y,Z",
+                         help="seed point in mm (LPS), repeatable; e.g. --seed -25.5,10,-3 (all methods but scissors)")
+    segment.add_argument("--method", choices=get_args(SegmentationMethod), default="region-growing",
+                         help="level-set: region growing refined by a geodesic active contour")
+    segment.add_argument("--control-points", type=Path, default=None, metavar="FILE",
+                         help='intelligent-scissors: JSON {"<slice index>": [[x, y], ...]} in mm on the boundary')
     segment.add_argument("--out", type=Path, required=True, help="label map to write (.nrrd)")
     add_model_options(segment, RegionGrowingParams)
+    add_model_options(segment, GradientGrowingParams, prefix="gradient")
+    add_model_options(segment, LevelSetParams, prefix="level-set")
+    add_model_options(segment, ScissorsParams, prefix="scissors")
 
     surface = commands.add_parser(
         "surface", help="flow-ready vessel surface of a label map",
@@ -217,18 +226,32 @@ def _segment(args: argparse.Namespace) -> None:
     from ivccommon.imaging.io import read_volume, write_volume
     from ivccommon.pipeline import segment
     from ivccommon.report.figures import segmentation_figure
-    from ivccommon.schemas import RegionGrowingParams, SegmentationParams
+    from ivccommon.schemas import (
+        GradientGrowingParams,
+        LevelSetParams,
+        RegionGrowingParams,
+        ScissorsParams,
+        SegmentationParams,
+    )
+    from ivccommon.segmentation.scissors import read_control_points
 
     if args.out.suffix.lower() != ".nrrd" and not args.out.name.lower().endswith((".nii", ".nii.gz")):
         raise InvalidInputError(f"--out must end in .nrrd, .nii or .nii.gz, got {args.out.name!r}")
-    region = model_from_options(RegionGrowingParams, args)
-    params = SegmentationParams(seeds_mm=args.seed, method=args.method, region_growing=region)
+    control_points = read_control_points(args.control_points) if args.control_points else None
+    params = _validated(
+        SegmentationParams, seeds_mm=args.seed, method=args.method, control_points=control_points,
+        region_growing=model_from_options(RegionGrowingParams, args),
+        gradient_growing=model_from_options(GradientGrowingParams, args, prefix="gradient"),
+        level_set=model_from_options(LevelSetParams, args, prefix="level-set"),
+        scissors=model_from_options(ScissorsParams, args, prefix="scissors"),
+    )
     progress = Progress("segment")
     progress(0.0, "reading image")
     volume = read_volume(args.image)
     label = segment(volume, params, progress=lambda f, m: progress(0.1 + 0.85 * f, m))
     write_volume(label, args.out)
-    picture = segmentation_figure(volume, label, _sibling(args.out, ".png"), point_mm=args.seed[0])
+    picture = segmentation_figure(volume, label, _sibling(args.out, ".png"),
+                                  point_mm=args.seed[0] if args.seed else None)
     progress.done(f"{label.foreground_volume_mm3:.0f} mm³")
     print(args.out)
     print(picture)

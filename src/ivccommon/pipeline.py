@@ -24,7 +24,10 @@ from ivccommon.schemas import (
     SurfaceQuality,
     VesselMeasurements,
 )
+from ivccommon.segmentation.gradient_growing import gradient_growing
+from ivccommon.segmentation.level_set import level_set_refinement
 from ivccommon.segmentation.region_growing import region_growing
+from ivccommon.segmentation.scissors import intelligent_scissors
 from ivccommon.surface.capping import Cap, cap_angles_deg, centerline_tangent_at, clip_and_cap
 from ivccommon.surface.centerline import Centerline, compute_centerline, measure_vessel
 from ivccommon.surface.extraction import marching_cubes_surface
@@ -36,8 +39,6 @@ from ivccommon.surface.smoothing import smooth_surface
 
 ProgressCallback = Callable[[float, str], None]
 
-SEGMENTATION_METHODS = {"region-growing": region_growing}
-"""Segmentation methods by their CLI/API name."""
 
 
 @dataclass(frozen=True)
@@ -60,9 +61,18 @@ class CenterlineResult:
 
 
 def segment(volume: Volume, params: SegmentationParams, progress: ProgressCallback | None = None) -> LabelMap:
-    """Run the requested segmentation method on ``volume``."""
-    method = SEGMENTATION_METHODS[params.method]
-    return method(volume, params.seeds_mm, params=params.region_growing, progress=progress)
+    """Run the requested segmentation method on ``volume`` (``level-set`` refines region growing)."""
+    report = progress or (lambda fraction, message: None)
+    if params.method == "gradient-growing":
+        return gradient_growing(volume, params.seeds_mm, params=params.gradient_growing, progress=report)
+    if params.method == "intelligent-scissors":
+        return intelligent_scissors(volume, params.control_points, params=params.scissors, progress=report)
+    grown = region_growing(volume, params.seeds_mm, params=params.region_growing,
+                           progress=report if params.method == "region-growing" else lambda f, m: report(0.5 * f, m))
+    if params.method == "region-growing":
+        return grown
+    return level_set_refinement(volume, grown, params=params.level_set, seeds_mm=params.seeds_mm,
+                                progress=lambda f, m: report(0.5 + 0.5 * f, m))
 
 
 def find_centerline(label: LabelMap, params: CenterlineParams, progress: ProgressCallback | None = None

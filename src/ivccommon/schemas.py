@@ -149,31 +149,6 @@ class SurfaceQuality(BaseModel):
     )
 
 
-class SegmentationParams(BaseModel):
-    """What to segment: seeds (LPS mm), the method and its parameters."""
-
-    seeds_mm: list[Point3] = Field(min_length=1, max_length=64, description="seed points, LPS mm")
-    method: Literal["region-growing"] = "region-growing"
-    region_growing: RegionGrowingParams = Field(default_factory=RegionGrowingParams)
-
-
-class SurfaceParams(BaseModel):
-    """How to turn a label map into a surface: each step of the chain, in order."""
-
-    reconstruction: ReconstructionParams = Field(default_factory=ReconstructionParams)
-    smoothing: SmoothingParams = Field(default_factory=SmoothingParams)
-    capping: CappingParams = Field(default_factory=CappingParams)
-    remeshing: RemeshParams = Field(default_factory=RemeshParams)
-    centerline: CenterlineParams = Field(default_factory=CenterlineParams)
-
-
-class SegmentationRequest(BaseModel):
-    """A segmentation job: segmentation, then the smoothed surface of the result."""
-
-    segmentation: SegmentationParams
-    surface: SurfaceParams = Field(default_factory=SurfaceParams)
-
-
 class ScissorsParams(BaseModel):
     """Parameters of :func:`intelligent_scissors` (livewire on marked slices, shape-based interpolation)."""
 
@@ -263,3 +238,49 @@ class LevelSetParams(BaseModel):
     other_component_fraction: float = Field(
         0.25, gt=0, le=1, description="other pieces of the initial vessel are kept if at least this share of the main"
     )
+
+
+SegmentationMethod = Literal["region-growing", "gradient-growing", "intelligent-scissors", "level-set"]
+
+
+class SegmentationParams(BaseModel):
+    """What to segment: the method, its inputs (seeds in LPS mm, or scissors control points) and parameters.
+
+    ``level-set`` is region growing refined by the geodesic active contour.
+    """
+
+    method: SegmentationMethod = "region-growing"
+    seeds_mm: list[Point3] = Field(default_factory=list, max_length=64, description="seed points, LPS mm")
+    control_points: dict[int, list[tuple[float, float]]] | None = Field(
+        None, description="intelligent scissors: slice index k → (x, y) points in mm on the vessel boundary"
+    )
+    region_growing: RegionGrowingParams = Field(default_factory=RegionGrowingParams)
+    gradient_growing: GradientGrowingParams = Field(default_factory=GradientGrowingParams)
+    level_set: LevelSetParams = Field(default_factory=LevelSetParams)
+    scissors: ScissorsParams = Field(default_factory=ScissorsParams)
+
+    @model_validator(mode="after")
+    def _inputs_match_the_method(self) -> SegmentationParams:
+        if self.method == "intelligent-scissors":
+            if not self.control_points:
+                raise ValueError("intelligent-scissors needs control_points: slice index → [[x, y], ...] in mm")
+        elif not self.seeds_mm:
+            raise ValueError(f"{self.method} needs at least one seed point (x, y, z in mm, LPS)")
+        return self
+
+
+class SurfaceParams(BaseModel):
+    """How to turn a label map into a surface: each step of the chain, in order."""
+
+    reconstruction: ReconstructionParams = Field(default_factory=ReconstructionParams)
+    smoothing: SmoothingParams = Field(default_factory=SmoothingParams)
+    capping: CappingParams = Field(default_factory=CappingParams)
+    remeshing: RemeshParams = Field(default_factory=RemeshParams)
+    centerline: CenterlineParams = Field(default_factory=CenterlineParams)
+
+
+class SegmentationRequest(BaseModel):
+    """A segmentation job: segmentation, then the smoothed surface of the result."""
+
+    segmentation: SegmentationParams
+    surface: SurfaceParams = Field(default_factory=SurfaceParams)

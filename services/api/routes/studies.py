@@ -10,7 +10,7 @@ from pathlib import Path
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
-from ivccommon.errors import ImageReadError
+from ivccommon.errors import ImageReadError, SeedError
 from ivccommon.imaging.io import probe_volume
 from ivccommon.schemas import SegmentationRequest
 from ivccommon.segmentation.seeds import check_seeds_not_in_air
@@ -90,7 +90,12 @@ def request_segmentation(study_id: str, body: SegmentationRequest, request: Requ
                          settings: SettingsDep, session: SessionDep, tenant: TenantDep) -> JobPublic:
     """Queue segmentation, centerline and flow-ready surface; seeds are checked (inside the grid, not in air) now."""
     study = get_owned(session, Study, study_id, tenant)
-    check_seeds_not_in_air(settings.study_dir / study.relative_path, geometry_of(study), body.segmentation.seeds_mm)
+    geometry = geometry_of(study)
+    if body.segmentation.seeds_mm:
+        check_seeds_not_in_air(settings.study_dir / study.relative_path, geometry, body.segmentation.seeds_mm)
+    for k in body.segmentation.control_points or {}:
+        if not 0 <= k < geometry.shape_ijk[2]:
+            raise SeedError(f"control points on slice {k}, but the study has slices 0..{geometry.shape_ijk[2] - 1}")
     job = Job(id=new_id(), tenant=tenant, study_id=study.id, kind="segmentation", stages=SEGMENTATION_STAGES,
               request=body.model_dump(mode="json"), task_ids=[new_id() for _ in SEGMENTATION_STAGES])
     session.add(job)
