@@ -169,8 +169,11 @@ class ScissorsParams(BaseModel):
     min_area_mm2: float = Field(1.0, ge=0, description="refuse a traced contour enclosing less than this, mm²")
 
 
-class GradientGrowingParams(BaseModel):
+class GradientGrowingParams(RegionGrowingParams):
     """Parameters of :func:`gradient_growing` (HU for intensities, HU/mm for gradients, mm for lengths).
+
+    The window, connectivity, rim and safety fields are those of :class:`RegionGrowingParams`, with a
+    wider window and a longer rim by default.
 
     A voxel joins the core if it is connected to a seed, inside the (wide) intensity window and
     its gradient magnitude is below ``threshold = clip(gradient_factor · G_seeds,
@@ -194,28 +197,12 @@ class GradientGrowingParams(BaseModel):
         None, gt=0, description="explicit gradient-magnitude threshold, HU/mm; overrides the adaptive one"
     )
     window_sigma: float = Field(4.0, gt=0, le=20, description="half-width of the (wide) window in seed std devs")
-    neighbourhood_radius_mm: float = Field(2.0, gt=0, le=20, description="radius of the seed sample, mm")
-    lower_hu: float | None = Field(None, description="explicit lower bound (HU); overrides the adaptive one")
-    upper_hu: float | None = Field(None, description="explicit upper bound (HU); overrides the adaptive one")
-    connectivity: int = Field(6, description="6 (faces) or 26 (faces, edges, corners)")
-    fill_holes: bool = Field(True, description="fill cavities enclosed by the region")
     boundary_voxels: int = Field(
         3, ge=0, le=10, description="rim growth past the gradient stop, voxels (0: none); half-maximum rule"
     )
-    boundary_level: float = Field(
-        0.5, gt=0, lt=1, description="rim threshold as a fraction from the tissue to the vessel mean"
-    )
-    max_volume_fraction: float = Field(
-        0.3, gt=0, le=1, description="refuse a region larger than this fraction of the volume (a leak)"
-    )
-    min_voxels: int = Field(20, ge=1, description="refuse a region smaller than this")
 
     @model_validator(mode="after")
-    def _check(self) -> GradientGrowingParams:
-        if self.connectivity not in (6, 26):
-            raise ValueError("connectivity must be 6 or 26")
-        if self.lower_hu is not None and self.upper_hu is not None and self.lower_hu >= self.upper_hu:
-            raise ValueError("lower_hu must be below upper_hu")
+    def _check_edge_fractions(self) -> GradientGrowingParams:
         if self.min_edge_fraction > self.max_edge_fraction:
             raise ValueError("min_edge_fraction must not exceed max_edge_fraction")
         return self

@@ -34,12 +34,18 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy import ndimage
-from skimage.morphology import flood
 
-from ivccommon.errors import EmptyResultError, SeedError
+from ivccommon.errors import SeedError
 from ivccommon.imaging.volume import LabelMap, Volume
-from ivccommon.schemas import GradientGrowingParams, RegionGrowingParams
-from ivccommon.segmentation.region_growing import _bounding_box, _fill_holes_on_faces, seed_window
+from ivccommon.schemas import GradientGrowingParams
+from ivccommon.segmentation.region_growing import (
+    _bounding_box,
+    _fill_holes_on_faces,
+    check_region_size,
+    flood_from_seeds,
+    seed_statistics,
+    values_around_seeds,
+)
 from ivccommon.segmentation.seeds import seed_indices
 
 ProgressCallback = Callable[[float, str], None]
@@ -108,24 +114,15 @@ def gradient_growing(
     """
     params = params or GradientGrowingParams()
     report = progress or (lambda fraction, message: None)
-    # seed_window with a one-sigma window gives the seeds' mean and std (and refuses seeds in air);
-    # the wide window of this method may exceed RegionGrowingParams' limit, so it is applied here.
-    rg_params = RegionGrowingParams(
-        window_sigma=1.0,
-        neighbourhood_radius_mm=params.neighbourhood_radius_mm,
-        connectivity=params.connectivity,
-        boundary_voxels=params.boundary_voxels,
-        boundary_level=params.boundary_level,
-    )
     seeds = seed_indices(volume, seeds_mm)
-    one_sigma_lower, _, vessel_mean = seed_window(volume, seeds, rg_params)
-    std = vessel_mean - one_sigma_lower
+    vessel_mean, std = seed_statistics(volume, seeds, params.neighbourhood_radius_mm)
     lower = params.lower_hu if params.lower_hu is not None else vessel_mean - params.window_sigma * std
     upper = params.upper_hu if params.upper_hu is not None else vessel_mean + params.window_sigma * std
     report(0.1, f"window {lower:.0f} to {upper:.0f}")
 
     gradient = gradient_magnitude_mm(volume.array, volume.spacing_mm, params.gradient_sigma_mm)
-    seed_gradient = _mean_around_seeds(gradient, seeds, volume.spacing_mm, params.neighbourhood_radius_mm)
+    seed_gradient = float(np.concatenate(
+        values_around_seeds(gradient, seeds, volume.spacing_mm, params.neighbourhood_radius_mm)).mean())
     threshold = gradient_threshold(params, seed_gradient, vessel_mean)
     report(0.4, f"gradient threshold {threshold:.1f} HU/mm (seeds {seed_gradient:.1f} HU/mm)")
 
@@ -138,13 +135,8 @@ def gradient_growing(
                 f"the voxel at a seed ({value:.0f} HU) is outside the window {lower:.0f}..{upper:.0f} or on an "
                 f"edge (gradient above {threshold:.1f} HU/mm); move the seed to the vessel's centre"
             )
-    region = np.zeros(volume.array.shape, dtype=bool)
-    allowed_bytes = allowed.view(np.uint8)
-    flood_connectivity = 1 if params.connectivity == 6 else 3
-    for seed in seeds:
-        if not region[tuple(seed)]:
-            region |= flood(allowed_bytes, tuple(int(v) for v in seed), connectivity=flood_connectivity)
-    del allowed, allowed_bytes
+    region = flood_from_seeds(allowed, seeds, params.connectivity)
+    del allowed
     report(0.6, "connected low-gradient core found")
 
     structure = ndimage.generate_binary_structure(3, 1 if params.connectivity == 6 else 3)
@@ -157,38 +149,10 @@ def gradient_growing(
         _fill_holes_on_faces(region)
     report(0.9, "holes filled")
 
-    count = int(np.count_nonzero(region))
-    if count < params.min_voxels:
-        raise EmptyResultError(
-            f"the region has only {count} voxels; check the seeds, or raise the gradient threshold "
-            f"({threshold:.1f} HU/mm)"
-        )
-    fraction = count / region.size
-    if fraction > params.max_volume_fraction:
-        raise EmptyResultError(
-            f"the region covers {100 * fraction:.0f}% of the volume, more than the limit of "
-            f"{100 * params.max_volume_fraction:.0f}%: it leaked out of the vessel; lower the gradient "
-            "threshold, narrow the window or move the seeds"
-        )
+    count = check_region_size(region, min_voxels=params.min_voxels, max_volume_fraction=params.max_volume_fraction,
+                              remedy=f"change the gradient threshold ({threshold:.1f} HU/mm) or narrow the window")
     report(1.0, f"{count} voxels")
     return LabelMap(region.astype(np.uint8), volume.spacing_mm, volume.origin_mm, volume.direction)
-
-
-def _mean_around_seeds(values: np.ndarray, seeds_kji: np.ndarray, spacing_mm: Sequence[float],
-                       radius_mm: float) -> float:
-    """Mean of ``values`` over the balls of ``radius_mm`` (at least one voxel) around the seeds."""
-    spacing_kji = np.asarray(spacing_mm, dtype=float)[::-1]
-    radius_vox = np.maximum(1, np.ceil(radius_mm / spacing_kji).astype(int))
-    radius = max(radius_mm, float(spacing_kji.max()))
-    samples = []
-    for seed in seeds_kji:
-        lo = np.maximum(seed - radius_vox, 0)
-        hi = np.minimum(seed + radius_vox + 1, values.shape)
-        grid = np.ogrid[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
-        dist2 = sum(((axis - s) * d) ** 2 for axis, s, d in zip(grid, seed, spacing_kji, strict=True))
-        block = values[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
-        samples.append(block[dist2 <= radius**2])
-    return float(np.concatenate(samples).mean())
 
 
 def _grow_past_the_wall(values: np.ndarray, core: np.ndarray, vessel_mean: float, upper: float,

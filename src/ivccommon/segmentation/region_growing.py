@@ -31,31 +31,60 @@ from ivccommon.segmentation.seeds import refuse_seed_in_air, seed_indices
 ProgressCallback = Callable[[float, str], None]
 
 
-def seed_window(volume: Volume, seeds_kji: np.ndarray, params: RegionGrowingParams) -> tuple[float, float, float]:
-    """Intensity window (lower, upper) and the seeds' mean, in the volume's units (HU for CT)."""
+def values_around_seeds(array: np.ndarray, seeds_kji: np.ndarray, spacing_mm, radius_mm: float) -> list[np.ndarray]:
+    """For each seed, the values of ``array`` within ``radius_mm`` of it (at least one voxel away)."""
+    spacing_kji = np.asarray(spacing_mm, dtype=float)[::-1]
+    radius_vox = np.maximum(1, np.ceil(radius_mm / spacing_kji).astype(int))
+    radius = max(radius_mm, float(spacing_kji.max()))
     samples = []
-    radius_vox = np.maximum(
-        1, np.ceil(params.neighbourhood_radius_mm / np.asarray(volume.spacing_mm)[::-1]).astype(int)
-    )
-    spacing_kji = np.asarray(volume.spacing_mm)[::-1]
     for seed in seeds_kji:
         lo = np.maximum(seed - radius_vox, 0)
-        hi = np.minimum(seed + radius_vox + 1, volume.array.shape)
-        block = volume.array[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]].astype(float)
-        grid = np.stack(
-            np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi, strict=True)], indexing="ij"), axis=-1
-        )
-        dist_mm = np.linalg.norm((grid - seed) * spacing_kji, axis=-1)
-        inside = dist_mm <= max(params.neighbourhood_radius_mm, float(spacing_kji.max()))
-        values = block[inside]
+        hi = np.minimum(seed + radius_vox + 1, array.shape)
+        grid = np.ogrid[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+        dist2 = sum(((axis - s) * d) ** 2 for axis, s, d in zip(grid, seed, spacing_kji, strict=True))
+        samples.append(array[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]][dist2 <= radius**2].astype(float))
+    return samples
+
+
+def seed_statistics(volume: Volume, seeds_kji: np.ndarray, radius_mm: float) -> tuple[float, float]:
+    """Mean and standard deviation (HU, std at least 1) around the seeds; refuses seeds in air."""
+    samples = values_around_seeds(volume.array, seeds_kji, volume.spacing_mm, radius_mm)
+    for seed, values in zip(seeds_kji, samples, strict=True):
         refuse_seed_in_air(seed, float(values.mean()))
-        samples.append(values)
     pooled = np.concatenate(samples)
-    mean, std = float(pooled.mean()), float(pooled.std())
-    std = max(std, 1.0)
+    return float(pooled.mean()), max(float(pooled.std()), 1.0)
+
+
+def seed_window(volume: Volume, seeds_kji: np.ndarray, params: RegionGrowingParams) -> tuple[float, float, float]:
+    """Intensity window (lower, upper) and the seeds' mean, in the volume's units (HU for CT)."""
+    mean, std = seed_statistics(volume, seeds_kji, params.neighbourhood_radius_mm)
     lower = params.lower_hu if params.lower_hu is not None else mean - params.window_sigma * std
     upper = params.upper_hu if params.upper_hu is not None else mean + params.window_sigma * std
     return lower, upper, mean
+
+
+def flood_from_seeds(allowed: np.ndarray, seeds_kji: np.ndarray, connectivity: int) -> np.ndarray:
+    """Voxels of the boolean mask ``allowed`` connected to any seed (connectivity 6 or 26)."""
+    region = np.zeros(allowed.shape, dtype=bool)
+    allowed_bytes = allowed.view(np.uint8)
+    for seed in seeds_kji:
+        if not region[tuple(seed)]:
+            region |= flood(allowed_bytes, tuple(int(v) for v in seed), connectivity=1 if connectivity == 6 else 3)
+    return region
+
+
+def check_region_size(region: np.ndarray, *, min_voxels: int, max_volume_fraction: float, remedy: str) -> int:
+    """The region's voxel count; EmptyResultError when too small or a leak (``remedy`` says what to try)."""
+    count = int(np.count_nonzero(region))
+    if count < min_voxels:
+        raise EmptyResultError(f"the region has only {count} voxels; check the seeds, or {remedy}")
+    fraction = count / region.size
+    if fraction > max_volume_fraction:
+        raise EmptyResultError(
+            f"the region covers {100 * fraction:.0f}% of the volume, more than the limit of "
+            f"{100 * max_volume_fraction:.0f}%: it leaked out of the vessel; move the seeds, or {remedy}"
+        )
+    return count
 
 
 def region_growing(
@@ -104,13 +133,8 @@ def region_growing(
                 f"the voxel at a seed ({value:.0f}) is outside the window {lower:.0f}..{upper:.0f}; "
                 "move the seed to the vessel's centre or give explicit bounds"
             )
-    region = np.zeros(volume.array.shape, dtype=bool)
-    window_bytes = in_window.view(np.uint8)
-    flood_connectivity = 1 if params.connectivity == 6 else 3
-    for seed in seeds:
-        if not region[tuple(seed)]:
-            region |= flood(window_bytes, tuple(int(v) for v in seed), connectivity=flood_connectivity)
-    del in_window, window_bytes
+    region = flood_from_seeds(in_window, seeds, params.connectivity)
+    del in_window
     report(0.6, "connected region found")
     structure = ndimage.generate_binary_structure(3, 1 if params.connectivity == 6 else 3)
     box = _bounding_box(region, margin=params.boundary_voxels + 3)
@@ -122,16 +146,8 @@ def region_growing(
         _fill_holes_on_faces(region)
     report(0.9, "holes filled")
 
-    count = int(np.count_nonzero(region))
-    if count < params.min_voxels:
-        raise EmptyResultError(f"the region has only {count} voxels; check the seeds and the window")
-    fraction = count / region.size
-    if fraction > params.max_volume_fraction:
-        raise EmptyResultError(
-            f"the region covers {100 * fraction:.0f}% of the volume, more than the limit of "
-            f"{100 * params.max_volume_fraction:.0f}%: it leaked out of the vessel; narrow the window "
-            "or move the seeds"
-        )
+    count = check_region_size(region, min_voxels=params.min_voxels, max_volume_fraction=params.max_volume_fraction,
+                              remedy="narrow the window")
     report(1.0, f"{count} voxels")
     return LabelMap(region.astype(np.uint8), volume.spacing_mm, volume.origin_mm, volume.direction)
 
