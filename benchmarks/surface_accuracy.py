@@ -5,7 +5,9 @@
 From the CT through region growing, the centerline and the surface chain (defaults): watertight
 and manifold, patches, the largest cap angle against the local centerline, the mean and p95
 distance to the truth surface (capped the same way), and the infrarenal axes against the
-phantom's. Results go to benchmarks/results/surface_accuracy.json and a table is printed.
+phantom's. Then the `idealized` anatomy at `idealized` resolution (0.44 × 0.44 × 0.6 mm), which must
+be found over-refined and coarsened by Poisson to the target edge. Results go to
+benchmarks/results/surface_accuracy.json and tables are printed.
 """
 
 from __future__ import annotations
@@ -55,7 +57,24 @@ def main() -> None:
         print(f"| {r['anatomy']} | {closed} | {r['patches']} | {r['max_cap_angle_deg']} | {r['mean_distance_mm']} / "
               f"{r['p95_distance_mm']} | {r['major_axis_mm']:.2f} ({r['true_major_axis_mm']}) | "
               f"{r['minor_axis_mm']:.2f} ({r['true_minor_axis_mm']}) |")
-    print(f"written {save('surface_accuracy', {'resolution': 'patient', 'rows': rows})}")
+    phantom = make_phantom("idealized", "idealized")
+    label = segment(phantom.ct, SegmentationParams(seeds_mm=[phantom.info.seeds["ivc_infrarenal"]]))
+    found = find_centerline(label, SurfaceParams().centerline)
+    result = build_surface(label, SurfaceParams(), centerline=found.centerline, truth=phantom.truth)
+    fine = {
+        "poisson_applied": result.poisson_applied,
+        "target_edge_mm": SurfaceParams().reconstruction.target_edge_mm,
+        "mean_edge_mm": round(result.quality.mean_edge_length_mm, 3),
+        "triangles": result.quality.triangle_count,
+        "watertight": result.quality.watertight and result.quality.manifold,
+        "max_cap_angle_deg": round(max(result.quality.cap_angles_deg.values()), 2),
+        "mean_distance_mm": round(result.quality.distance_to_truth_mm["mean"], 3),
+        "p95_distance_mm": round(result.quality.distance_to_truth_mm["p95"], 3),
+        "major_axis_mm": found.measurements.infrarenal.major_axis_mm,
+        "minor_axis_mm": found.measurements.infrarenal.minor_axis_mm,
+    }
+    print("idealized resolution:", fine)
+    print(f"written {save('surface_accuracy', {'resolution': 'patient', 'rows': rows, 'idealized_resolution': fine})}")
 
 
 if __name__ == "__main__":
