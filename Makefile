@@ -43,6 +43,9 @@ openapi: install
 benchmark: install services
 	$(BIN)/python benchmarks/pipeline_stages.py
 	$(BIN)/python benchmarks/upload_memory.py
+	$(BIN)/python benchmarks/surface_smoothing.py
+	$(BIN)/python benchmarks/surface_chain.py
+	$(BIN)/python benchmarks/surface_accuracy.py
 
 lint: install
 	$(BIN)/ruff check .
