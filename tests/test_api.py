@@ -161,6 +161,19 @@ def test_seed_in_air_is_422_before_any_job(client, tmp_path):
     assert "lies in air" in response.json()["detail"]
 
 
+def test_seed_in_bone_is_422_before_any_job(client, tmp_path):
+    volume, _ = tube_volume()
+    array = volume.array.copy()
+    array[:, :, :8] = 700  # cortical bone along one edge of the scan
+    paths = write_dicom_series(volume.with_array(array), tmp_path / "bone")
+    study = upload(client, paths).json()
+    in_bone = volume.index_to_world([2, 20, 15]).tolist()
+    response = client.post(f"/v1/studies/{study['id']}/segmentations",
+                           json={"segmentation": {"seeds_mm": [in_bone]}}, headers=auth())
+    assert response.status_code == 422
+    assert "lies in bone" in response.json()["detail"]
+
+
 def test_scissors_requests_need_control_points_on_existing_slices(client, dicom_series):
     study = upload(client, dicom_series).json()
     url = f"/v1/studies/{study['id']}/segmentations"
@@ -174,7 +187,12 @@ def test_scissors_requests_need_control_points_on_existing_slices(client, dicom_
     beyond = client.post(url, json={"segmentation": {"method": "intelligent-scissors",
                                                      "control_points": {"5": square, "99": square}}},
                          headers=auth())
-    assert beyond.status_code == 422 and "slice 99" in beyond.json()["detail"]
+    assert beyond.status_code == 422 and "slice index 99" in beyond.json()["detail"]
+    off_image = [[-3.0, -3.0], [3.0, -3.0], [3.0, 3.0], [900.0, 3.0]]
+    outside = client.post(url, json={"segmentation": {"method": "intelligent-scissors",
+                                                      "control_points": {"5": square, "20": off_image}}},
+                          headers=auth())
+    assert outside.status_code == 422 and "(900.0, 3.0) mm is off the image" in outside.json()["detail"]
 
 
 def test_invalid_parameters_are_422(client, dicom_series):

@@ -111,6 +111,29 @@ def test_branch_names(cases, anatomy):
 
 
 @pytest.mark.parametrize("anatomy", ANATOMIES)
+def test_branch_report_finds_every_part(cases, anatomy):
+    _, centerline, measurements = cases[anatomy]
+    found = measurements.found
+    assert found.complete and found.missing == [], found
+    listed = found.trunk + found.iliac_right + found.iliac_left + found.renal_right + found.renal_left + found.other
+    assert set(listed) == set(centerline.names)
+    assert len(found.renal_left) >= (2 if anatomy == "circumaortic" else 1)
+
+
+def test_branch_report_names_a_lost_renal_vein(cases):
+    phantom, _, _ = cases["idealized"]
+    truth = phantom.truth.array.copy()
+    # the left renal vein lost where it reaches the IVC's front (as in the paper's models): nothing
+    # anterior of y = -20 mm (the caval front is at about -19 mm) left of the IVC centre above z = 60 mm
+    k, j, i = np.indices(truth.shape)
+    x, y, z = (phantom.truth.index_to_world(np.stack([i, j, k], axis=-1).reshape(-1, 3)).T).reshape(3, *truth.shape)
+    truth[(x > phantom.info.geometry.ivc_xy_mm[0]) & (y < -20.0) & (z > 60.0)] = 0
+    label = phantom.truth.with_array(truth)
+    found = measure_vessel(label, compute_centerline(label)).found
+    assert found.missing == ["renal_left"] and found.renal_right
+
+
+@pytest.mark.parametrize("anatomy", ANATOMIES)
 def test_open_ends(cases, anatomy):
     phantom, centerline, _ = cases[anatomy]
     info = phantom.info

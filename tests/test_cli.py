@@ -26,6 +26,9 @@ def test_phantom_segment_surface_from_the_command_line(tmp_path, capsys):
     label = read_label_map(label_path)
     truth = read_label_map(tmp_path / "truth.nrrd")
     assert abs(label.foreground_volume_mm3 / truth.foreground_volume_mm3 - 1) < 0.05
+    report = json.loads((tmp_path / "label.json").read_text())  # which branches the segmentation holds
+    assert report["found"]["missing"] == [] and report["found"]["renal_left"] == ["renal_left"]
+    assert report["volume_mm3"] == pytest.approx(label.foreground_volume_mm3, rel=1e-3)
     surface_path = tmp_path / "surface.stl"
     assert main(["surface", str(label_path), "--out", str(surface_path), "--smoothing-iterations", "5"]) == 0
     quality = json.loads((tmp_path / "surface.json").read_text())
@@ -53,6 +56,10 @@ def test_seed_outside_the_volume_exits_2(tmp_path, capsys):
     main(["phantom", "--out", str(tmp_path)])
     assert main(["segment", str(tmp_path / "ct.nrrd"), "--seed", "0,0,5000", "--out", str(tmp_path / "l.nrrd")]) == 2
     assert "outside the volume" in capsys.readouterr().err
+    spine = ",".join(str(v) for v in json.loads((tmp_path / "phantom.json").read_text())
+                     ["non_venous_points"]["vertebral_body_L3"])
+    assert main(["segment", str(tmp_path / "ct.nrrd"), "--seed", spine, "--out", str(tmp_path / "l.nrrd")]) == 2
+    assert "lies in bone" in capsys.readouterr().err
     assert not (tmp_path / "l.nrrd").exists()
 
 

@@ -17,9 +17,10 @@ from pathlib import Path
 from types import UnionType
 from typing import Literal, Union, get_args, get_origin
 
+import numpy as np
 from pydantic import BaseModel
 
-from ivccommon.errors import InvalidInputError, IvcError
+from ivccommon.errors import EmptyResultError, InvalidInputError, IvcError
 
 COORDINATE_OPTIONS = ("--seed",)
 COORDINATES = re.compile(r"^-?\d*\.?\d+(e-?\d+)?(,-?\d*\.?\d+(e-?\d+)?){2}$", re.IGNORECASE)
@@ -115,7 +116,7 @@ def _first_validation_message(error: ValueError) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ivccommon.imaging.phantom import ANATOMIES, RESOLUTIONS
+    from ivccommon.imaging.phantom import ALL_ANATOMIES, RESOLUTIONS
     from ivccommon.schemas import (
         CappingParams,
         CenterlineParams,
@@ -134,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     phantom = commands.add_parser("phantom", help="write a synthetic CT of the IVC with its ground truth",
                                   description="Synthetic venous-phase CT with truth label and seed points.")
-    phantom.add_argument("--anatomy", choices=ANATOMIES, default="idealized")
+    phantom.add_argument("--anatomy", choices=ALL_ANATOMIES, default="idealized")
     phantom.add_argument("--resolution", choices=list(RESOLUTIONS), default="patient",
                          help="patient: 0.87 x 0.87 x 1.5 mm; idealized: 0.44 x 0.44 x 0.6 mm")
     phantom.add_argument("--format", choices=("nrrd", "dicom"), default="nrrd", dest="image_format")
@@ -185,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo = commands.add_parser("demo", help="run every stage on a built-in phantom",
                                description="Phantom → DICOM → segmentation → surface, in process.")
     demo.add_argument("--out", type=Path, required=True, help="output directory")
-    demo.add_argument("--anatomy", choices=ANATOMIES, default="idealized")
+    demo.add_argument("--anatomy", choices=ALL_ANATOMIES, default="idealized")
     return parser
 
 
@@ -248,13 +249,36 @@ def _segment(args: argparse.Namespace) -> None:
     progress = Progress("segment")
     progress(0.0, "reading image")
     volume = read_volume(args.image)
-    label = segment(volume, params, progress=lambda f, m: progress(0.1 + 0.85 * f, m))
+    label = segment(volume, params, progress=lambda f, m: progress(0.1 + 0.75 * f, m))
     write_volume(label, args.out)
+    progress(0.9, "finding the branches")
+    report = _segmentation_report(label, params.method)
+    report_path = _sibling(args.out, ".json")
+    report_path.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     picture = segmentation_figure(volume, label, _sibling(args.out, ".png"),
                                   point_mm=args.seed[0] if args.seed else None)
-    progress.done(f"{label.foreground_volume_mm3:.0f} mm³")
+    missing = report["found"]["missing"] if report["found"] else ["(no centerline)"]
+    progress.done(f"{label.foreground_volume_mm3:.0f} mm³; missing: {', '.join(missing) or 'none'}")
     print(args.out)
+    print(report_path)
     print(picture)
+
+
+def _segmentation_report(label, method: str) -> dict:
+    """Volume and the branches found (trunk, iliacs, renals), with the centerline's warnings."""
+    from ivccommon.pipeline import find_centerline
+    from ivccommon.schemas import CenterlineParams
+
+    report = {"method": method, "voxels": int(np.count_nonzero(label.array)),
+              "volume_mm3": round(label.foreground_volume_mm3, 1), "found": None, "warnings": []}
+    try:
+        measurements = find_centerline(label, CenterlineParams()).measurements
+    except EmptyResultError as error:
+        report["warnings"].append(f"no centerline: {error}")
+        return report
+    report["found"] = measurements.found.model_dump()
+    report["warnings"] = measurements.warnings
+    return report
 
 
 def _surface(args: argparse.Namespace) -> None:

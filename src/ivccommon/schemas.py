@@ -31,6 +31,10 @@ class RegionGrowingParams(BaseModel):
         0.3, gt=0, le=1, description="refuse a region larger than this fraction of the volume (a leak)"
     )
     min_voxels: int = Field(20, ge=1, description="refuse a region smaller than this")
+    leak_guard_mm: float = Field(
+        3.0, ge=0, le=20, description="leak guard: drop unseeded structures whose inscribed radius exceeds that "
+        "of the waist joining them to the vessel by more than this, mm (0: off)"
+    )
 
     @model_validator(mode="after")
     def _check(self) -> RegionGrowingParams:
@@ -108,6 +112,22 @@ class InfrarenalMeasurements(BaseModel):
     length_mm: float = Field(description="along the centerline from the iliac confluence to the lowest renal vein")
 
 
+class BranchReport(BaseModel):
+    """Which parts of the venous tree a segmentation holds, by the centerline's branch names."""
+
+    trunk: list[str] = Field(description="IVC trunk branches (suprarenal, infrarenal, or one per side if duplicated)")
+    iliac_right: list[str]
+    iliac_left: list[str]
+    renal_right: list[str]
+    renal_left: list[str] = Field(description="left renal vein branches (two for a circumaortic ring)")
+    other: list[str] = Field(default_factory=list, description="branches the naming rules could not place")
+    missing: list[str] = Field(description="expected parts with no branch: trunk, iliac_right, ..., renal_left")
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing
+
+
 class VesselMeasurements(BaseModel):
     """What decides filter choice, measured on the patient's vessel (LPS mm)."""
 
@@ -119,6 +139,7 @@ class VesselMeasurements(BaseModel):
     megacava: bool = Field(description="infrarenal major axis at or above the megacava threshold")
     megacava_threshold_mm: float
     branches: dict[str, float] = Field(description="length of each named branch along its centerline, mm")
+    found: BranchReport = Field(description="which parts of the venous tree were segmented")
     warnings: list[str] = Field(default_factory=list)
 
 

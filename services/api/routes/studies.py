@@ -10,10 +10,11 @@ from pathlib import Path
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
-from ivccommon.errors import ImageReadError, SeedError
+from ivccommon.errors import ImageReadError
 from ivccommon.imaging.io import probe_volume
 from ivccommon.schemas import SegmentationRequest
-from ivccommon.segmentation.seeds import check_seeds_not_in_air
+from ivccommon.segmentation.scissors import check_control_points
+from ivccommon.segmentation.seeds import check_seed_intensities
 from services.api.deps import SessionDep, SettingsDep, TenantDep
 from services.api.routes.records import geometry_of, geometry_record, get_owned, job_public, study_public
 from services.api.schemas import ErrorPublic, JobPublic, StudyPublic
@@ -88,14 +89,16 @@ def get_study(study_id: str, session: SessionDep, tenant: TenantDep) -> StudyPub
              response_model=JobPublic, responses={**ERRORS, 503: {"model": ErrorPublic}})
 def request_segmentation(study_id: str, body: SegmentationRequest, request: Request, response: Response,
                          settings: SettingsDep, session: SessionDep, tenant: TenantDep) -> JobPublic:
-    """Queue segmentation, centerline and flow-ready surface; seeds are checked (inside the grid, not in air) now."""
+    """Queue segmentation, centerline and flow-ready surface.
+
+    Seeds (inside the grid, not in air or bone) and control points (on the image) are checked now.
+    """
     study = get_owned(session, Study, study_id, tenant)
     geometry = geometry_of(study)
     if body.segmentation.seeds_mm:
-        check_seeds_not_in_air(settings.study_dir / study.relative_path, geometry, body.segmentation.seeds_mm)
-    for k in body.segmentation.control_points or {}:
-        if not 0 <= k < geometry.shape_ijk[2]:
-            raise SeedError(f"control points on slice {k}, but the study has slices 0..{geometry.shape_ijk[2] - 1}")
+        check_seed_intensities(settings.study_dir / study.relative_path, geometry, body.segmentation.seeds_mm)
+    if body.segmentation.control_points:
+        check_control_points(geometry, body.segmentation.control_points)
     job = Job(id=new_id(), tenant=tenant, study_id=study.id, kind="segmentation", stages=SEGMENTATION_STAGES,
               request=body.model_dump(mode="json"), task_ids=[new_id() for _ in SEGMENTATION_STAGES])
     session.add(job)

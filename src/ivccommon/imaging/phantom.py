@@ -28,11 +28,17 @@ a left infrarenal IVC, the left draining into the left renal vein), ``"retroaort
 vein behind the aorta, inserting ~28 mm lower) and ``"circumaortic"`` (a pre-aortic and a lower
 retroaortic left renal vein forming a ring around the aorta).
 
-Guarantees for the default geometry (checked by ``tests/test_phantom.py``): all venous structures
-form one 26-connected component; every venous lumen stays at least 4 mm (surface to surface) from
-the arterial lumen and from bone; veins touch the volume faces only where they leave it on
-purpose (suprarenal IVC at the top, iliac veins at the bottom, renal veins at the sides); every
-seed point lies at least 3 mm inside its vessel.
+Leak case: ``"touching-aorta"`` is the normal anatomy with the aorta moved right until its wall
+overlaps the IVC's by ``aorta_contact_overlap_mm`` (default 0.5 mm) from the aortic bifurcation
+to 22 mm below the renal veins, where filters go: no fat between them, and the arterial lumen
+(200 HU) barely brighter than the vein (180 HU), so a window grown from the IVC seeds spills into
+the aorta unless a leak guard stops it.
+
+Guarantees for the default geometry of the anatomical variants (``ANATOMIES``, checked by
+``tests/test_phantom.py``): all venous structures form one 26-connected component; every venous
+lumen stays at least 4 mm (surface to surface) from the arterial lumen and from bone; veins touch
+the volume faces only where they leave it on purpose (suprarenal IVC at the top, iliac veins at
+the bottom, renal veins at the sides); every seed point lies at least 3 mm inside its vessel.
 
 All intensities are *assumed* venous-phase values (docs/science.md §3): no source was found.
 """
@@ -48,14 +54,19 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy import ndimage
 from scipy.interpolate import CubicSpline
+from scipy.optimize import brentq
 
 from ivccommon.errors import InvalidInputError
 from ivccommon.imaging.volume import LabelMap, Volume
 
-Anatomy = Literal["idealized", "left-sided", "duplicated", "retroaortic", "circumaortic"]
+Anatomy = Literal["idealized", "left-sided", "duplicated", "retroaortic", "circumaortic", "touching-aorta"]
 Resolution = Literal["patient", "idealized"]
 
+#: The anatomical variants, for which the clearance guarantees above hold.
 ANATOMIES: tuple[str, ...] = ("idealized", "left-sided", "duplicated", "retroaortic", "circumaortic")
+#: Phantoms built to provoke a leak (a bright artery touching the IVC).
+LEAK_CASES: tuple[str, ...] = ("touching-aorta",)
+ALL_ANATOMIES: tuple[str, ...] = ANATOMIES + LEAK_CASES
 #: Voxel size (di, dj, dk) in mm: the paper's patient CT and its idealized-model CT (science.md §3).
 RESOLUTIONS: dict[str, tuple[float, float, float]] = {
     "patient": (0.87, 0.87, 1.5),
@@ -130,6 +141,8 @@ class PhantomGeometry(BaseModel):
     aorta_diameter_mm: float = Field(20.0, ge=12, le=35)
     aorta_distal_diameter_mm: float = Field(17.0, ge=10, le=35)
     aortic_bifurcation_z_mm: float = 18.0
+    aorta_contact_overlap_mm: float = Field(
+        0.5, ge=0, le=3, description="touching-aorta case: overlap of the aortic and caval lumens, mm")
     iliac_artery_diameter_mm: float = Field(10.0, ge=6, le=16)
     iliac_artery_half_angle_deg: float = Field(23.0, ge=10, le=40)
     iliac_artery_end_y_mm: float = -31.0
@@ -390,8 +403,13 @@ class _Scene:
 # ----------------------------------------------------------------------------------------------
 
 
-def _build_common(sc: _Scene) -> None:
-    """Spine, aorta with iliac arteries, fat and psoas: the same for every variant."""
+def _build_common(sc: _Scene, *, touching: bool = False) -> None:
+    """Spine, aorta with iliac arteries, fat and psoas: the same for every variant.
+
+    ``touching``: the aorta is moved right until it touches the infrarenal IVC from its
+    bifurcation to 22 mm below the lowest renal vein; it returns to ``g.aorta_xy_mm`` at the renal
+    veins, so the left renal vein still crosses in front of it with its usual clearance.
+    """
     g = sc.g
     zlo, zhi = g.fov_z_mm
     sx, sy = g.spine_xy_mm
@@ -418,7 +436,16 @@ def _build_common(sc: _Scene) -> None:
     ax, ay = g.aorta_xy_mm
     ra, rd = g.aorta_diameter_mm / 2, g.aorta_distal_diameter_mm / 2
     zb = g.aortic_bifurcation_z_mm
-    sc.tube("artery", [(ax, ay, zhi + 20), (ax, ay, zb + 25), (ax, ay, zb)], [ra, ra, rd])
+    if touching:  # against the infrarenal IVC, back in its usual place at the renal veins
+        x_touch = _touching_aorta_x(g, (g.ivc_major_axis_mm / 2, g.ivc_minor_axis_mm / 2))
+        z_touch = min(g.renal_left_z_mm, g.renal_right_z_mm) - 22.0
+        sc.tube("artery", [(ax, ay, zhi + 20), (ax, ay, z_touch + 17), (x_touch, ay, z_touch),
+                           (x_touch, ay, zb + 25), (x_touch, ay, zb)], [ra, ra, ra, ra, rd], step_mm=1.5)
+        sc.levels["aorta_contact_top"] = z_touch
+        sc.non_venous["aorta"] = [round(float(v), 3) for v in sc.warp(np.array([x_touch, ay, zb + 25.0]))]
+    else:
+        sc.tube("artery", [(ax, ay, zhi + 20), (ax, ay, zb + 25), (ax, ay, zb)], [ra, ra, rd])
+        sc.non_venous["aorta"] = [round(float(v), 3) for v in sc.warp(np.array([ax, ay, zb + 45.0]))]
     rcia = g.iliac_artery_diameter_mm / 2
     z_end = zlo - 10.0
     spread = (zb + 6 - z_end) * math.tan(math.radians(g.iliac_artery_half_angle_deg))
@@ -426,7 +453,6 @@ def _build_common(sc: _Scene) -> None:
         sc.tube("artery", [(ax, ay, zb + 6), (ax + sign * spread, g.iliac_artery_end_y_mm, z_end)], rcia)
         sc.exits[f"iliac_artery_{side}"] = "inferior (k = 0)"
     sc.levels["aortic_bifurcation"] = zb
-    sc.non_venous["aorta"] = [round(float(v), 3) for v in sc.warp(np.array([ax, ay, zb + 45.0]))]
     l3 = sc.vertebral_levels.get("L3", g.l4_center_z_mm + period)
     sc.non_venous["vertebral_body_L3"] = [round(float(v), 3) for v in sc.warp(np.array([sx, sy, l3]))]
     sc.non_venous["soft_tissue"] = [-60.0, -60.0, 30.0]
@@ -439,6 +465,21 @@ def _build_common(sc: _Scene) -> None:
     for sign in (-1.0, 1.0):
         xk = [(zlo, sx + sign * (a0 + 0.8 * ab)), (zhi, sx + sign * (a0 + 0.8 * at))]
         sc.extrusion("muscle", (0.0, sy + 4.0), knots, zlo - 50, zhi + 50, x_knots=xk)
+
+
+def _touching_aorta_x(g: PhantomGeometry, semi_axes_mm: tuple[float, float]) -> float:
+    """x (mm) of the aortic centre at which its lumen overlaps an IVC ellipse by the set overlap."""
+    xr, yr = g.ivc_xy_mm
+    a, b = semi_axes_mm
+    t = np.linspace(0.0, 2 * np.pi, 20001)
+    ex, ey = xr + a * np.cos(t), yr + b * np.sin(t)
+    reach = g.aorta_diameter_mm / 2 - g.aorta_contact_overlap_mm
+    ay = g.aorta_xy_mm[1]
+
+    def gap(x: float) -> float:
+        return float(np.min(np.hypot(ex - x, ey - ay))) - reach
+
+    return float(brentq(gap, xr, xr + a + g.aorta_diameter_mm + 5.0))
 
 
 def _ivc(sc: _Scene, xy: tuple[float, float], knots: list[tuple[float, float, float]],
@@ -767,8 +808,8 @@ def _render(sc: _Scene, grid: _Grid, hu: PhantomIntensities, n_sub: int
 
 
 def _validate(anatomy: str, resolution: str, noise_hu: float, random_seed: int) -> None:
-    if anatomy not in ANATOMIES:
-        raise InvalidInputError(f"anatomy must be one of {', '.join(ANATOMIES)}; got {anatomy!r}")
+    if anatomy not in ALL_ANATOMIES:
+        raise InvalidInputError(f"anatomy must be one of {', '.join(ALL_ANATOMIES)}; got {anatomy!r}")
     if resolution not in RESOLUTIONS:
         raise InvalidInputError(f"resolution must be one of {', '.join(RESOLUTIONS)}; got {resolution!r}")
     try:
@@ -790,8 +831,8 @@ def make_phantom(anatomy: str = "idealized", resolution: str = "patient", *, noi
 
     Parameters
     ----------
-    anatomy : {"idealized", "left-sided", "duplicated", "retroaortic", "circumaortic"}
-        Normal anatomy or one of the IVC / left renal vein variants (module docstring).
+    anatomy : {"idealized", "left-sided", "duplicated", "retroaortic", "circumaortic", "touching-aorta"}
+        Normal anatomy, one of the IVC / left renal vein variants, or the leak case (module docstring).
     resolution : {"patient", "idealized"}
         Voxel size (di, dj, dk): 0.87 × 0.87 × 1.5 mm (~2.9 M voxels) or 0.44 × 0.44 × 0.6 mm
         (~28 M voxels), the paper's patient and idealized-model CT.
@@ -834,8 +875,10 @@ def make_phantom(anatomy: str = "idealized", resolution: str = "patient", *, noi
     spacing = RESOLUTIONS[resolution]
 
     sc = _Scene(g)
-    _build_common(sc)
-    _build_veins(sc, anatomy)
+    _build_common(sc, touching=anatomy == "touching-aorta")
+    _build_veins(sc, "idealized" if anatomy == "touching-aorta" else anatomy)
+    if anatomy == "touching-aorta":
+        sc.extra_dims["aorta_ivc_overlap_mm"] = g.aorta_contact_overlap_mm
     grid = _axes(g, spacing)
     hu_img, truth, tissue = _render(sc, grid, hu, n_sub)
 

@@ -38,10 +38,10 @@ from scipy import ndimage
 from ivccommon.errors import SeedError
 from ivccommon.imaging.volume import LabelMap, Volume
 from ivccommon.schemas import GradientGrowingParams
+from ivccommon.segmentation.masks import bounding_box
 from ivccommon.segmentation.region_growing import (
-    _bounding_box,
-    _fill_holes_on_faces,
     check_region_size,
+    fill_holes_and_cut_leaks,
     flood_from_seeds,
     seed_statistics,
     values_around_seeds,
@@ -140,14 +140,11 @@ def gradient_growing(
     report(0.6, "connected low-gradient core found")
 
     structure = ndimage.generate_binary_structure(3, 1 if params.connectivity == 6 else 3)
-    box = _bounding_box(region, margin=2 * params.boundary_voxels + 3)
+    box = bounding_box(region, margin=2 * params.boundary_voxels + 3)
     if params.boundary_voxels:
         _grow_past_the_wall(volume.array[box], region[box], vessel_mean, upper, params, structure)
         report(0.8, "rim added up to the half-maximum level")
-    if params.fill_holes:
-        region[box] = ndimage.binary_fill_holes(region[box])
-        _fill_holes_on_faces(region)
-    report(0.9, "holes filled")
+    fill_holes_and_cut_leaks(region, box, seeds, volume.spacing_mm, params, report)
 
     count = check_region_size(region, min_voxels=params.min_voxels, max_volume_fraction=params.max_volume_fraction,
                               remedy=f"change the gradient threshold ({threshold:.1f} HU/mm) or narrow the window")

@@ -33,7 +33,7 @@ from skimage.segmentation import inverse_gaussian_gradient, morphological_geodes
 from ivccommon.errors import EmptyResultError, InvalidInputError
 from ivccommon.imaging.volume import LabelMap, Volume
 from ivccommon.schemas import LevelSetParams
-from ivccommon.segmentation.region_growing import _bounding_box
+from ivccommon.segmentation.masks import bounding_box
 from ivccommon.segmentation.seeds import seed_indices
 
 ProgressCallback = Callable[[float, str], None]
@@ -92,7 +92,7 @@ def level_set_refinement(
 
     spacing_kji = np.asarray(volume.spacing_mm, dtype=float)[::-1]
     margin = int(np.ceil(params.margin_mm / spacing_kji.min())) + 1
-    box = _bounding_box(mask, margin=margin)
+    box = bounding_box(mask, margin=margin)
     values = volume.array[box].astype(np.float32)
     inside = values[mask[box]]
     ring = ndimage.binary_dilation(mask[box], iterations=3) & ~ndimage.binary_dilation(mask[box])

@@ -9,7 +9,9 @@ scanner blurs the wall, so rim voxels whose centres are in the lumen read betwee
 tissue. The region is therefore grown on by at most ``boundary_voxels`` voxels into voxels
 brighter than the half-way level between the vessel mean and the tissue just outside it (the
 half-maximum rule for a blurred edge). Last, enclosed holes (noise dips in the lumen) are filled,
-in 3D and, where a vessel leaves the scan, in the face slices.
+in 3D and, where a vessel leaves the scan, in the face slices, and the leak guard
+(:mod:`ivccommon.segmentation.leak_guard`) cuts off any touching bright structure the flood
+spilled into.
 
 The flood fill comes from scikit-image and the morphology from ``scipy.ndimage``; only the seed
 statistics, the rim rule and the checks that make the result trustworthy are written here.
@@ -26,7 +28,9 @@ from skimage.morphology import flood
 from ivccommon.errors import EmptyResultError, SeedError
 from ivccommon.imaging.volume import LabelMap, Volume
 from ivccommon.schemas import RegionGrowingParams
-from ivccommon.segmentation.seeds import refuse_seed_in_air, seed_indices
+from ivccommon.segmentation.leak_guard import cut_leaks
+from ivccommon.segmentation.masks import bounding_box
+from ivccommon.segmentation.seeds import refuse_seed_outside_blood, seed_indices
 
 ProgressCallback = Callable[[float, str], None]
 
@@ -50,7 +54,7 @@ def seed_statistics(volume: Volume, seeds_kji: np.ndarray, radius_mm: float) -> 
     """Mean and standard deviation (HU, std at least 1) around the seeds; refuses seeds in air."""
     samples = values_around_seeds(volume.array, seeds_kji, volume.spacing_mm, radius_mm)
     for seed, values in zip(seeds_kji, samples, strict=True):
-        refuse_seed_in_air(seed, float(values.mean()))
+        refuse_seed_outside_blood(seed, float(values.mean()))
     pooled = np.concatenate(samples)
     return float(pooled.mean()), max(float(pooled.std()), 1.0)
 
@@ -137,19 +141,29 @@ def region_growing(
     del in_window
     report(0.6, "connected region found")
     structure = ndimage.generate_binary_structure(3, 1 if params.connectivity == 6 else 3)
-    box = _bounding_box(region, margin=params.boundary_voxels + 3)
+    box = bounding_box(region, margin=params.boundary_voxels + 3)
     if params.boundary_voxels:
         _grow_rim(volume.array[box], region[box], vessel_mean, upper, params, structure)
         report(0.8, "partial-volume rim added")
-    if params.fill_holes:
-        region[box] = ndimage.binary_fill_holes(region[box])
-        _fill_holes_on_faces(region)
-    report(0.9, "holes filled")
+    fill_holes_and_cut_leaks(region, box, seeds, volume.spacing_mm, params, report)
 
     count = check_region_size(region, min_voxels=params.min_voxels, max_volume_fraction=params.max_volume_fraction,
                               remedy="narrow the window")
     report(1.0, f"{count} voxels")
     return LabelMap(region.astype(np.uint8), volume.spacing_mm, volume.origin_mm, volume.direction)
+
+
+def fill_holes_and_cut_leaks(region: np.ndarray, box: tuple[slice, ...], seeds_kji: np.ndarray, spacing_mm,
+                             params: RegionGrowingParams, report: ProgressCallback) -> None:
+    """Fill enclosed holes (in ``box``, and on the volume's faces), then apply the leak guard; in place."""
+    if params.fill_holes:
+        region[box] = ndimage.binary_fill_holes(region[box])
+        _fill_holes_on_faces(region)
+        report(0.85, "holes filled")
+    cut = cut_leaks(region, seeds_kji, spacing_mm, params.leak_guard_mm)
+    if cut.parts:
+        volume_mm3 = cut.voxels * float(np.prod(spacing_mm))
+        report(0.95, f"leak guard: cut {cut.parts} touching structure(s) off the vessel ({volume_mm3:.0f} mm³)")
 
 
 def _fill_holes_on_faces(region: np.ndarray) -> None:
@@ -165,14 +179,6 @@ def _fill_holes_on_faces(region: np.ndarray) -> None:
             slicer = [slice(None)] * 3
             slicer[axis] = index
             region[tuple(slicer)] = filled
-
-
-def _bounding_box(mask: np.ndarray, *, margin: int) -> tuple[slice, slice, slice]:
-    """Slices of the box around the non-zero voxels of ``mask``, widened by ``margin`` voxels."""
-    occupied = np.argwhere(mask)
-    low = np.maximum(occupied.min(axis=0) - margin, 0)
-    high = np.minimum(occupied.max(axis=0) + margin + 1, mask.shape)
-    return tuple(slice(a, b) for a, b in zip(low, high, strict=True))
 
 
 def _grow_rim(values: np.ndarray, core: np.ndarray, vessel_mean: float, upper: float,

@@ -39,12 +39,12 @@ from skimage.draw import polygon
 from skimage.graph import MCP_Geometric
 
 from ivccommon.errors import EmptyResultError, InvalidInputError, SeedError
-from ivccommon.imaging.volume import LabelMap, Volume
+from ivccommon.imaging.volume import LabelMap, Volume, VolumeGeometry
 from ivccommon.schemas import ScissorsParams
 
 ProgressCallback = Callable[[float, str], None]
 
-__all__ = ["intelligent_scissors", "read_control_points", "slice_cost", "trace_slice"]
+__all__ = ["check_control_points", "intelligent_scissors", "read_control_points", "slice_cost", "trace_slice"]
 
 
 def read_control_points(path: str | Path) -> dict[int, list[tuple[float, float]]]:
@@ -167,7 +167,7 @@ def trace_slice(
     return mask, coords
 
 
-def _plane_solver(volume: Volume, k: int) -> Callable[[tuple[float, float]], np.ndarray]:
+def _plane_solver(volume: Volume | VolumeGeometry, k: int) -> Callable[[tuple[float, float]], np.ndarray]:
     """Map an in-plane (x, y) mm point on slice k to continuous (i, j) indices."""
     basis = volume.direction * np.asarray(volume.spacing_mm)[None, :]
     a = basis[:2, :2]  # d(x, y) / d(i, j)
@@ -190,12 +190,23 @@ def _signed_distance(mask: np.ndarray, spacing_ji: tuple[float, float]) -> np.nd
     return inside - outside  # > 0 inside, < 0 outside; never 0 on either side
 
 
-def _validate_points(
-    volume: Volume, control_points: Mapping[int, Sequence[tuple[float, float]]]
+def check_control_points(
+    volume: Volume | VolumeGeometry, control_points: Mapping[int, Sequence[tuple[float, float]]]
 ) -> dict[int, np.ndarray]:
+    """Validate control points against a grid; their (j, i) voxel indices by slice, sorted by slice.
+
+    Needs only the grid, so the API refuses bad points before a job is queued.
+
+    Raises
+    ------
+    InvalidInputError
+        Fewer than 2 slices, fewer than 3 points on a slice, or points that are not (x, y) numbers.
+    SeedError
+        A slice index outside the volume, or a point off the image.
+    """
     if not isinstance(control_points, Mapping):
         raise InvalidInputError("control_points must map slice index k to a list of (x, y) points in mm")
-    nk, nj, ni = volume.array.shape
+    ni, nj, nk = volume.shape_ijk
     if len(control_points) < 2:
         raise InvalidInputError(
             f"intelligent scissors needs contours on at least 2 slices to interpolate between; got "
@@ -274,7 +285,7 @@ def intelligent_scissors(
     """
     params = params or ScissorsParams()
     report = progress or (lambda fraction, message: None)
-    marked = _validate_points(volume, control_points)
+    marked = check_control_points(volume, control_points)
     di, dj, _ = volume.spacing_mm
     spacing_ji = (dj, di)
     keys = sorted(marked)

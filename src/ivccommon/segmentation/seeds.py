@@ -14,6 +14,12 @@ from ivccommon.imaging.volume import Volume, VolumeGeometry
 
 AIR_HU = -500.0
 """Mean seed-neighbourhood intensity (HU) below which a seed is taken to lie in air or lung."""
+BONE_HU = 300.0
+"""Mean seed-neighbourhood intensity (HU) above which a seed is taken to lie in bone or calcium.
+
+Contrast-filled venous blood in the venous phase reads ~100–250 HU (science.md §3); cancellous
+bone 260 HU and more, cortical bone several hundred more.
+"""
 
 
 def seed_indices(volume: Volume | VolumeGeometry, seeds_mm: Sequence[Sequence[float]]) -> np.ndarray:
@@ -43,18 +49,20 @@ def seed_indices(volume: Volume | VolumeGeometry, seeds_mm: Sequence[Sequence[fl
     return np.asarray(rows, dtype=int)
 
 
-def refuse_seed_in_air(seed_kji: np.ndarray, mean_hu: float) -> None:
-    """Raise SeedError when the mean intensity around a seed (HU) is that of air."""
+def refuse_seed_outside_blood(seed_kji: np.ndarray, mean_hu: float) -> None:
+    """Raise SeedError when the mean intensity around a seed (HU) is that of air or of bone."""
+    where = f"seed at voxel (i, j, k) = {tuple(int(v) for v in seed_kji[::-1])}"
     if mean_hu < AIR_HU:
-        raise SeedError(
-            f"seed at voxel (i, j, k) = {tuple(int(v) for v in seed_kji[::-1])} lies in air "
-            f"(mean {mean_hu:.0f} HU around it); place seeds inside the contrast-filled vein"
-        )
+        raise SeedError(f"{where} lies in air (mean {mean_hu:.0f} HU around it, below {AIR_HU:.0f}); "
+                        "place seeds inside the contrast-filled vein")
+    if mean_hu > BONE_HU:
+        raise SeedError(f"{where} lies in bone (mean {mean_hu:.0f} HU around it, above {BONE_HU:.0f}); "
+                        "place seeds inside the contrast-filled vein")
 
 
-def check_seeds_not_in_air(image_path, geometry: VolumeGeometry, seeds_mm: Sequence[Sequence[float]], *,
+def check_seed_intensities(image_path, geometry: VolumeGeometry, seeds_mm: Sequence[Sequence[float]], *,
                            radius_mm: float = 2.0) -> None:
-    """Refuse seeds in air by reading only their slices of the image at ``image_path`` (any format).
+    """Refuse seeds in air or bone by reading only their slices of the image at ``image_path`` (any format).
 
     For the API, which checks a request before queueing it without loading the volume; the disc
     of ``radius_mm`` in the seed's slice is averaged.
@@ -67,7 +75,7 @@ def check_seeds_not_in_air(image_path, geometry: VolumeGeometry, seeds_mm: Seque
         plane = read_k_slice(image_path, k)
         rows, columns = np.ogrid[: plane.shape[0], : plane.shape[1]]
         disc = ((rows - j) * dj) ** 2 + ((columns - i) * di) ** 2 <= max(radius_mm, di, dj) ** 2
-        refuse_seed_in_air(seed, float(plane[disc].mean()))
+        refuse_seed_outside_blood(seed, float(plane[disc].mean()))
 
 
 def _fmt(point: np.ndarray) -> str:

@@ -66,7 +66,7 @@ from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
 
 from ivccommon.errors import EmptyResultError, InvalidInputError
 from ivccommon.imaging.volume import LabelMap
-from ivccommon.schemas import BranchEnd, CenterlineParams, InfrarenalMeasurements, VesselMeasurements
+from ivccommon.schemas import BranchEnd, BranchReport, CenterlineParams, InfrarenalMeasurements, VesselMeasurements
 from ivccommon.surface.mesh import write_polydata
 
 _PAD_MM = 20.0
@@ -75,6 +75,13 @@ _END_RADIUS_MM = 10.0
 _SMOOTH_SIGMA_MM = 3.0
 _SECTION_STEP_MM = 0.25
 _STATION_STEP_MM = 2.0
+
+EXPECTED_PARTS = ("trunk", "iliac_right", "iliac_left", "renal_right", "renal_left")
+"""The parts of the venous tree a segmentation for filter planning must hold."""
+_PART_PREFIX = {  # a duplicated IVC's trunk on each side runs down into that side's iliac vein
+    "trunk": ("suprarenal_trunk", "infrarenal_trunk"), "iliac_right": ("iliac_right", "infrarenal_trunk_right"),
+    "iliac_left": ("iliac_left", "infrarenal_trunk_left"), "renal_right": ("renal_right",),
+    "renal_left": ("renal_left",)}
 
 PATCHES = {
     "suprarenal_trunk": "outlet_suprarenal",
@@ -908,7 +915,21 @@ def measure_vessel(label: LabelMap, centerline: Centerline, *, params: Centerlin
         infrarenal=infra, lowest_renal_vein_mm=tuple(float(v) for v in lowest),
         iliac_confluence_mm=None if confluence is None else tuple(float(v) for v in confluence), megacava=megacava,
         megacava_threshold_mm=params.megacava_diameter_mm,
-        branches={b.name: round(b.length_mm, 3) for b in centerline.branches}, warnings=warnings)
+        branches={b.name: round(b.length_mm, 3) for b in centerline.branches}, found=branch_report(centerline),
+        warnings=warnings)
+
+
+def branch_report(centerline: Centerline) -> BranchReport:
+    """Sort the named branches into the parts of the venous tree; the parts with none are missing."""
+    parts: dict[str, list[str]] = {part: [] for part in EXPECTED_PARTS}
+    other = []
+    for name in centerline.names:
+        matched = [p for p in EXPECTED_PARTS if name.startswith(_PART_PREFIX[p])]
+        for part in matched:
+            parts[part].append(name)
+        if not matched:
+            other.append(name)
+    return BranchReport(**parts, other=other, missing=[p for p in EXPECTED_PARTS if not parts[p]])
 
 
 # ----------------------------------------------------------------------------------------------

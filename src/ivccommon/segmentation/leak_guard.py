@@ -1,0 +1,80 @@
+"""Leak guard: cut a grown region where it spilled into a touching bright structure (the aorta).
+
+Where the aorta touches the IVC there is no darker wall between them, and arterial contrast is
+within the window grown from the venous seeds, so the flood runs into the aorta and its iliac
+branches. What betrays the leak is shape: two lumens that touch meet in a waist. On the depth map
+(the distance of each region voxel to the region's boundary, mm: the radius of the largest ball
+inscribed there) each lumen is a hill and the waist a saddle. A hill that rises more than
+``min_dynamic_mm`` above the saddle that joins it to the rest (its *dynamic*, found as an
+h-maximum) is a separate structure. A marker watershed of the depth map splits the region into
+those structures along the saddles (where the walls touch); the structures that hold no seed are
+leaks and are dropped.
+
+The branches of a vein do not trip it: a tributary joins its trunk without a saddle (its depth
+rises into the trunk), and a narrowing leaves a hill only as high as the narrowing is deep. A
+seeded structure is never cut, so a vein joined by a real narrowing is kept by seeding it.
+
+The distance transform is ``scipy.ndimage``'s, the h-maxima and the watershed scikit-image's; only
+the rule for which structures are leaks is written here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from skimage.morphology import h_maxima
+from skimage.segmentation import watershed
+
+from ivccommon.segmentation.masks import bounding_box
+
+
+@dataclass(frozen=True)
+class LeakCut:
+    """What the guard removed: the number of leaked structures and their voxels."""
+
+    parts: int
+    voxels: int
+
+
+def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic_mm: float) -> LeakCut:
+    """Remove, in place, the structures of the boolean ``region`` joined to the seeded vessel by a waist.
+
+    Parameters
+    ----------
+    region : ndarray of bool, shape (nk, nj, ni)
+        The grown region; modified in place.
+    seeds_kji : ndarray of int, shape (n, 3)
+        Seed voxel indices (k, j, i), in the region.
+    spacing_mm : (di, dj, dk)
+        Voxel size, mm.
+    min_dynamic_mm : float
+        A structure is separate when its inscribed radius exceeds that of the waist joining it by
+        more than this, mm (0 disables the guard).
+
+    Returns
+    -------
+    LeakCut
+        Structures and voxels removed (0, 0 when nothing leaked).
+    """
+    if min_dynamic_mm <= 0 or not region.any():
+        return LeakCut(0, 0)
+    box = bounding_box(region, margin=1)
+    sub = region[box]
+    depth = ndimage.distance_transform_edt(sub, sampling=np.asarray(spacing_mm, dtype=float)[::-1])
+    markers, count = ndimage.label(h_maxima(depth, min_dynamic_mm))
+    if count < 2:
+        return LeakCut(0, 0)
+    basins = watershed(-depth, markers, mask=sub)
+    offset = np.array([s.start for s in box])
+    seeded = {int(basins[tuple(seed - offset)]) for seed in seeds_kji
+              if np.all(seed >= offset) and np.all(seed - offset < sub.shape)}
+    seeded.discard(0)
+    leaks = np.setdiff1d(np.arange(1, count + 1), list(seeded))
+    if leaks.size == 0 or not seeded:
+        return LeakCut(0, 0)
+    leaked = np.isin(basins, leaks)
+    removed = int(np.count_nonzero(leaked))
+    sub[leaked] = False
+    return LeakCut(int(leaks.size), removed)
