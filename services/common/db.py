@@ -1,4 +1,4 @@
-"""Durable records of studies, jobs and artifacts (SQLAlchemy 2; SQLite file or PostgreSQL).
+"""Durable records of studies, jobs, artifacts and tenants' filter designs (SQLAlchemy 2; SQLite file or PostgreSQL).
 
 Celery only moves work; the state a user sees lives here, so a broker restart loses nothing.
 Every row carries its tenant, and every query the services make filters by it.
@@ -100,6 +100,19 @@ class Artifact(Base):
     sha256: Mapped[str] = mapped_column(String(64))
     size_bytes: Mapped[int] = mapped_column(BigInteger)
     parameters: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class FilterDesignRecord(Base):
+    """A filter design a tenant uploaded (validated ``ivccommon.devices`` JSON); names are unique per tenant."""
+
+    __tablename__ = "filter_designs"
+    __table_args__ = (UniqueConstraint("tenant", "name"),)
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    tenant: Mapped[str] = mapped_column(String(64), index=True)
+    name: Mapped[str] = mapped_column(String(64))
+    design: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
 
 

@@ -116,6 +116,7 @@ def _first_validation_message(error: ValueError) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ivccommon.devices.cli import add_filters_parser
     from ivccommon.imaging.phantom import ALL_ANATOMIES, RESOLUTIONS
     from ivccommon.schemas import (
         CappingParams,
@@ -187,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
                                description="Phantom → DICOM → segmentation → surface, in process.")
     demo.add_argument("--out", type=Path, required=True, help="output directory")
     demo.add_argument("--anatomy", choices=ALL_ANATOMIES, default="idealized")
+    add_filters_parser(commands)
     return parser
 
 
@@ -195,7 +197,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         handlers = {"phantom": _phantom, "segment": _segment, "surface": _surface, "centerline": _centerline,
-                    "demo": _demo}
+                    "demo": _demo, "filters": _filters}
         handler = handlers[args.command]
         handler(args)
     except IvcError as error:
@@ -208,6 +210,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("ivc: interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def _filters(args: argparse.Namespace) -> None:
+    from ivccommon.devices.cli import run_filters
+
+    run_filters(args)
 
 
 def _phantom(args: argparse.Namespace) -> None:
