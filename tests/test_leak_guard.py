@@ -92,6 +92,19 @@ def test_a_ball_touching_through_a_waist_is_cut_and_only_it():
     assert np.count_nonzero(alone & ~region) <= 0.01 * np.count_nonzero(alone)
 
 
+def test_the_guard_gives_the_same_cut_on_fine_voxels():
+    """Voxels finer than the guard grid are merged in blocks; the cut must stay where it is on coarse voxels."""
+    spacing_kji = np.array([0.4, 0.25, 0.25])  # (dk, dj, di), mm: blocks of 2 × 3 × 3
+    shape = (40 / spacing_kji[0] * np.array([1.75, 0, 0]) + 40 / spacing_kji * np.array([0, 1, 1])).astype(int)
+    k, j, i = (np.indices(shape).T * spacing_kji).T
+    alone = (i - 20) ** 2 + (j - 20) ** 2 + (k - 20) ** 2 <= 81
+    region = alone | ((i - 20) ** 2 + (j - 20) ** 2 + (k - 37.5) ** 2 <= 81)
+    seed = np.rint(np.array([20, 20, 20]) / spacing_kji).astype(int)
+    cut = cut_leaks(region, seed[None, :], tuple(spacing_kji[::-1]), 3.0)
+    assert cut.parts == 1
+    assert np.count_nonzero(region ^ alone) <= 0.02 * np.count_nonzero(alone)
+
+
 def test_a_branch_without_a_waist_is_kept():
     shape = (40, 40, 70)
     k, j, i = np.indices(shape)

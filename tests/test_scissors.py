@@ -4,11 +4,10 @@ import json
 
 import numpy as np
 import pytest
-from scipy import ndimage
-from skimage.measure import find_contours
 
 from ivccommon.errors import EmptyResultError, InvalidInputError, SeedError
 from ivccommon.imaging.phantom import ANATOMIES, make_phantom
+from ivccommon.imaging.phantom_user import simulated_scissors_user
 from ivccommon.segmentation.scissors import intelligent_scissors, read_control_points
 
 N_SLICES = 10
@@ -25,59 +24,8 @@ def small_phantom():
     return make_phantom("idealized", "patient")
 
 
-def _slice_of(volume, z_mm):
-    return int(round(float(volume.world_to_index(np.array([0.0, 0.0, z_mm]))[2])))
-
-
-def _ivc_cross_sections(phantom, k_lo, k_hi):
-    """Truth mask of the infrarenal IVC on each slice k_lo..k_hi (the 2D component holding the
-    ``ivc_infrarenal`` seed on its slice, followed slice by slice by largest overlap)."""
-    truth = phantom.truth.array.astype(bool)
-    seed = np.asarray(phantom.info.seeds["ivc_infrarenal"], float)
-    si, sj, sk = np.rint(phantom.truth.world_to_index(seed)).astype(int)
-    assert k_lo <= sk <= k_hi
-
-    def component(k, previous):
-        labels, _ = ndimage.label(truth[k], structure=np.ones((3, 3)))
-        if previous is None:
-            value = labels[sj, si]
-        else:
-            overlap = labels[previous & (labels > 0)]
-            value = int(np.bincount(overlap).argmax()) if overlap.size else 0
-        assert value > 0, f"no IVC cross-section on slice {k}"
-        return labels == value
-
-    masks = {sk: component(sk, None)}
-    for k in range(sk + 1, k_hi + 1):
-        masks[k] = component(k, masks[k - 1])
-    for k in range(sk - 1, k_lo - 1, -1):
-        masks[k] = component(k, masks[k + 1])
-    return masks
-
-
-def _boundary_points(volume, k, mask, n=N_POINTS):
-    """``n`` points evenly spaced along the truth boundary of ``mask`` on slice k, (x, y) mm."""
-    contour = max(find_contours(mask.astype(float), 0.5), key=len)  # (j, i), continuous
-    arc = np.r_[0.0, np.cumsum(np.hypot(*np.diff(contour, axis=0).T))]
-    points = []
-    for t in np.arange(n) * arc[-1] / n:
-        j, i = contour[min(int(np.searchsorted(arc, t)), len(contour) - 1)]
-        x, y, _ = volume.index_to_world(np.array([i, j, k], float))
-        points.append((float(x), float(y)))
-    return points
-
-
-def _simulated_user(phantom):
-    levels = phantom.info.levels
-    k_lo = _slice_of(phantom.ct, levels["iliac_confluence"] + 4.0)  # above the crotch
-    k_hi = _slice_of(phantom.ct, min(levels["lowest_renal_vein"], levels["lowest_renal_vein_inferior_edge"]) - 2.0)
-    masks = _ivc_cross_sections(phantom, k_lo, k_hi)
-    marked = sorted(set(np.linspace(k_lo, k_hi, N_SLICES).round().astype(int).tolist()))
-    return masks, {k: _boundary_points(phantom.ct, k, masks[k]) for k in marked}
-
-
 def test_scissors_segments_the_infrarenal_ivc(phantom):
-    masks, points = _simulated_user(phantom)
+    masks, points = simulated_scissors_user(phantom, n_slices=N_SLICES, n_points=N_POINTS)
     label = intelligent_scissors(phantom.ct, points)
     assert label.same_geometry(phantom.ct) and label.array.dtype == np.uint8
     result = label.array.astype(bool)
@@ -92,7 +40,7 @@ def test_scissors_segments_the_infrarenal_ivc(phantom):
 
 
 def _two_slices(phantom):
-    _, points = _simulated_user(phantom)
+    _, points = simulated_scissors_user(phantom)
     keys = sorted(points)
     return {keys[0]: points[keys[0]], keys[-1]: points[keys[-1]]}
 

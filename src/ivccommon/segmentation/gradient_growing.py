@@ -144,7 +144,7 @@ def gradient_growing(
     if params.boundary_voxels:
         _grow_past_the_wall(volume.array[box], region[box], vessel_mean, upper, params, structure)
         report(0.8, "rim added up to the half-maximum level")
-    fill_holes_and_cut_leaks(region, box, seeds, volume.spacing_mm, params, report)
+    fill_holes_and_cut_leaks(region, box, seeds, volume.spacing_mm, params, report, brighter=volume.array > upper)
 
     count = check_region_size(region, min_voxels=params.min_voxels, max_volume_fraction=params.max_volume_fraction,
                               remedy=f"change the gradient threshold ({threshold:.1f} HU/mm) or narrow the window")

@@ -14,8 +14,11 @@ The branches of a vein do not trip it: a tributary joins its trunk without a sad
 rises into the trunk), and a narrowing leaves a hill only as high as the narrowing is deep. A
 seeded structure is never cut, so a vein joined by a real narrowing is kept by seeding it.
 
-The distance transform is ``scipy.ndimage``'s, the h-maxima and the watershed scikit-image's; only
-the rule for which structures are leaks is written here.
+The guard runs on a grid of about ``GUARD_GRID_MM`` (a block of finer voxels counts when any of
+them is in the region), which resolves waists and lumens of a few mm and keeps a 512 × 512 × 400
+scan fast; the leaked blocks are mapped back to the fine voxels. The distance transform is
+``scipy.ndimage``'s, the h-maxima and the watershed scikit-image's; only the rule for which
+structures are leaks is written here.
 """
 
 from __future__ import annotations
@@ -24,10 +27,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+from skimage.measure import block_reduce
 from skimage.morphology import h_maxima
 from skimage.segmentation import watershed
 
 from ivccommon.segmentation.masks import bounding_box
+
+GUARD_GRID_MM = 0.8
+"""The guard works on a grid of about this voxel size (mm): blocks of finer voxels are merged."""
 
 
 @dataclass(frozen=True)
@@ -38,7 +45,8 @@ class LeakCut:
     voxels: int
 
 
-def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic_mm: float) -> LeakCut:
+def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic_mm: float, *,
+              brighter: np.ndarray | None = None) -> LeakCut:
     """Remove, in place, the structures of the boolean ``region`` joined to the seeded vessel by a waist.
 
     Parameters
@@ -52,6 +60,10 @@ def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic
     min_dynamic_mm : float
         A structure is separate when its inscribed radius exceeds that of the waist joining it by
         more than this, mm (0 disables the guard).
+    brighter : ndarray of bool, optional
+        Voxels brighter than the growth window. Those touching the region count as lumen for the
+        shape analysis: a bright artery grown at low noise is a sponge (its brightest voxels lie
+        above the window), and the pores would hide its depth.
 
     Returns
     -------
@@ -62,19 +74,29 @@ def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic
         return LeakCut(0, 0)
     box = bounding_box(region, margin=1)
     sub = region[box]
-    depth = ndimage.distance_transform_edt(sub, sampling=np.asarray(spacing_mm, dtype=float)[::-1])
+    lumen = sub
+    if brighter is not None:
+        lumen = sub | (brighter[box] & ndimage.binary_dilation(sub))
+    spacing_kji = np.asarray(spacing_mm, dtype=float)[::-1]
+    factors = np.maximum(1, np.floor(GUARD_GRID_MM / spacing_kji)).astype(int)
+    coarse = lumen if np.all(factors == 1) else block_reduce(lumen, tuple(factors), np.max)
+    depth = ndimage.distance_transform_edt(coarse, sampling=spacing_kji * factors)
     markers, count = ndimage.label(h_maxima(depth, min_dynamic_mm))
     if count < 2:
         return LeakCut(0, 0)
-    basins = watershed(-depth, markers, mask=sub)
+    basins = watershed(-depth, markers, mask=coarse)
     offset = np.array([s.start for s in box])
-    seeded = {int(basins[tuple(seed - offset)]) for seed in seeds_kji
+    seeded = {int(basins[tuple((seed - offset) // factors)]) for seed in seeds_kji
               if np.all(seed >= offset) and np.all(seed - offset < sub.shape)}
     seeded.discard(0)
     leaks = np.setdiff1d(np.arange(1, count + 1), list(seeded))
     if leaks.size == 0 or not seeded:
         return LeakCut(0, 0)
     leaked = np.isin(basins, leaks)
+    for axis, factor in enumerate(factors):
+        if factor > 1:
+            leaked = np.repeat(leaked, factor, axis=axis)
+    leaked = leaked[: sub.shape[0], : sub.shape[1], : sub.shape[2]] & sub
     removed = int(np.count_nonzero(leaked))
     sub[leaked] = False
     return LeakCut(int(leaks.size), removed)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 
 def bounding_box(mask: np.ndarray, *, margin: int) -> tuple[slice, ...]:
@@ -20,3 +21,18 @@ def bounding_box(mask: np.ndarray, *, margin: int) -> tuple[slice, ...]:
         high = min(int(occupied[-1]) + margin + 1, mask.shape[axis])
         bounds.append(slice(low, high))
     return tuple(bounds)
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """``mask`` with its enclosed cavities filled (background not face-connected to the array border).
+
+    The same result as ``scipy.ndimage.binary_fill_holes``, by one labelling of the background
+    instead of an iterated dilation from the border, which is several times faster on large boxes.
+    """
+    background, _ = ndimage.label(~mask)
+    border = np.zeros(background.max() + 1, dtype=bool)
+    for axis in range(mask.ndim):
+        for index in (0, -1):
+            border[np.unique(np.take(background, index, axis=axis))] = True
+    border[0] = True  # label 0 is the mask itself
+    return mask | ~border[background]

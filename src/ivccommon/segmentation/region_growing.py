@@ -29,7 +29,7 @@ from ivccommon.errors import EmptyResultError, SeedError
 from ivccommon.imaging.volume import LabelMap, Volume
 from ivccommon.schemas import RegionGrowingParams
 from ivccommon.segmentation.leak_guard import cut_leaks
-from ivccommon.segmentation.masks import bounding_box
+from ivccommon.segmentation.masks import bounding_box, fill_holes
 from ivccommon.segmentation.seeds import refuse_seed_outside_blood, seed_indices
 
 ProgressCallback = Callable[[float, str], None]
@@ -145,7 +145,7 @@ def region_growing(
     if params.boundary_voxels:
         _grow_rim(volume.array[box], region[box], vessel_mean, upper, params, structure)
         report(0.8, "partial-volume rim added")
-    fill_holes_and_cut_leaks(region, box, seeds, volume.spacing_mm, params, report)
+    fill_holes_and_cut_leaks(region, box, seeds, volume.spacing_mm, params, report, brighter=volume.array > upper)
 
     count = check_region_size(region, min_voxels=params.min_voxels, max_volume_fraction=params.max_volume_fraction,
                               remedy="narrow the window")
@@ -154,13 +154,17 @@ def region_growing(
 
 
 def fill_holes_and_cut_leaks(region: np.ndarray, box: tuple[slice, ...], seeds_kji: np.ndarray, spacing_mm,
-                             params: RegionGrowingParams, report: ProgressCallback) -> None:
-    """Fill enclosed holes (in ``box``, and on the volume's faces), then apply the leak guard; in place."""
+                             params: RegionGrowingParams, report: ProgressCallback, *,
+                             brighter: np.ndarray | None = None) -> None:
+    """Fill enclosed holes (in ``box``, and on the volume's faces), then apply the leak guard; in place.
+
+    ``brighter``: voxels above the window, which the guard counts as lumen next to the region.
+    """
     if params.fill_holes:
-        region[box] = ndimage.binary_fill_holes(region[box])
+        region[box] = fill_holes(region[box])
         _fill_holes_on_faces(region)
         report(0.85, "holes filled")
-    cut = cut_leaks(region, seeds_kji, spacing_mm, params.leak_guard_mm)
+    cut = cut_leaks(region, seeds_kji, spacing_mm, params.leak_guard_mm, brighter=brighter)
     if cut.parts:
         volume_mm3 = cut.voxels * float(np.prod(spacing_mm))
         report(0.95, f"leak guard: cut {cut.parts} touching structure(s) off the vessel ({volume_mm3:.0f} mm³)")
@@ -175,7 +179,7 @@ def _fill_holes_on_faces(region: np.ndarray) -> None:
     for axis in range(3):
         for index in (0, region.shape[axis] - 1):
             face = np.take(region, index, axis=axis)
-            filled = ndimage.binary_fill_holes(face)
+            filled = fill_holes(face)
             slicer = [slice(None)] * 3
             slicer[axis] = index
             region[tuple(slicer)] = filled

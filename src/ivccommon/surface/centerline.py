@@ -570,7 +570,11 @@ def _name_graph(graph: _Graph) -> tuple[list[tuple[str, np.ndarray]], dict[str, 
     lateral_leaf: dict[int, np.ndarray] = {}
     for n in leaves:
         d = leaf_dir(n)
-        if abs(d[2]) < 0.7:
+        # lateral at its end, or over its whole edge (an end that curls where the segmentation
+        # meets the scan face still belongs to a lateral vein)
+        ed = graph.edges[graph.incident(n)[0]]
+        chord = _unit(graph.nodes[n] - graph.nodes[ed.other(n)])
+        if abs(d[2]) < 0.7 or (n != top and abs(chord[2]) < 0.5):
             lateral_leaf[n] = d
 
     def renal_side(hub: int, leaf: int) -> str:
