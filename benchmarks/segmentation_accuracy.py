@@ -15,12 +15,14 @@ Scores: Dice, 95th-percentile Hausdorff distance (mm), relative volume error, se
 labelled as a fraction of the truth volume, and at patient resolution for the seeded methods
 whether both renal veins are present (the centerline's branch report). Results go to
 benchmarks/results/segmentation_accuracy.json (rewritten after every phantom, so a long run keeps
-what it has measured); a table is printed.
+what it has measured; a run over some resolutions or anatomies replaces only their rows); a table is
+printed.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -28,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import save  # noqa: E402
+from _common import RESULTS, save  # noqa: E402
 
 from ivccommon.errors import IvcError  # noqa: E402
 from ivccommon.imaging.phantom import ALL_ANATOMIES, RESOLUTIONS, TISSUE_LABELS, make_phantom  # noqa: E402
@@ -84,14 +86,33 @@ def main() -> None:
     parser.add_argument("--resolutions", default=",".join(RESOLUTIONS), help="comma-separated resolutions")
     parser.add_argument("--anatomies", default=",".join(ALL_ANATOMIES), help="comma-separated anatomies")
     args = parser.parse_args()
-    rows: list[dict] = []
+    rows = _previous_rows()
     for resolution in args.resolutions.split(","):
         for anatomy in args.anatomies.split(","):
             for noise in NOISE_HU:
-                rows.extend(score_phantom(anatomy, resolution, noise))
-                save("segmentation_accuracy", {"rows": rows})
-                for row in rows[-4:]:
+                new = score_phantom(anatomy, resolution, noise)
+                rows = {**rows, **{_key(row): row for row in new}}
+                save("segmentation_accuracy", {"rows": sorted(rows.values(), key=_order)})
+                for row in new:
                     print(_line(row), flush=True)
+
+
+def _key(row: dict) -> tuple:
+    return row["anatomy"], row["resolution"], row["noise_hu"], row["method"]
+
+
+def _order(row: dict) -> tuple:
+    methods = (*SEEDED, "intelligent-scissors")
+    return (list(RESOLUTIONS).index(row["resolution"]), ALL_ANATOMIES.index(row["anatomy"]), row["noise_hu"],
+            methods.index(row["method"]))
+
+
+def _previous_rows() -> dict[tuple, dict]:
+    """Rows of an earlier run, so a run over some phantoms updates only theirs."""
+    path = RESULTS / "segmentation_accuracy.json"
+    if not path.is_file():
+        return {}
+    return {_key(row): row for row in json.loads(path.read_text())["rows"]}
 
 
 def _line(row: dict) -> str:

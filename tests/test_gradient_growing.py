@@ -32,6 +32,15 @@ def test_idealized_at_lower_noise(noise_hu):
     assert dice(label.array, phantom.truth.array) >= 0.90
 
 
+def test_the_rim_reaches_the_wall_at_fine_voxels():
+    """The rim growth is set in mm: at 0.44 mm voxels it takes twice the steps and still reaches the wall."""
+    phantom = make_phantom("idealized", "idealized", noise_hu=10)
+    label = gradient_growing(phantom.ct, list(phantom.info.seeds.values()))
+    truth_voxels = np.count_nonzero(phantom.truth.array)
+    assert dice(label.array, phantom.truth.array) >= 0.97
+    assert abs(np.count_nonzero(label.array) / truth_voxels - 1) < 0.03  # volume within 3% (it was -19%)
+
+
 def test_gradient_is_in_hu_per_mm_on_anisotropic_voxels():
     """A ramp of 10 HU/mm along k (1.5 mm slices) and along i (0.8 mm) reads 10 HU/mm both ways."""
     k, _, i = np.meshgrid(np.arange(20), np.arange(20), np.arange(20), indexing="ij")

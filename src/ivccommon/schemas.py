@@ -221,6 +221,10 @@ class GradientGrowingParams(RegionGrowingParams):
     boundary_voxels: int = Field(
         3, ge=0, le=10, description="rim growth past the gradient stop, voxels (0: none); half-maximum rule"
     )
+    boundary_mm: float | None = Field(
+        2.6, ge=0, le=10, description="rim growth past the gradient stop, mm (the same reach at every voxel size); "
+        "overrides boundary_voxels when set"
+    )
 
     @model_validator(mode="after")
     def _check_edge_fractions(self) -> GradientGrowingParams:

@@ -21,9 +21,9 @@ a step from lumen to tissue seen at that scale. The noise term keeps the core co
 noisy lumen; the clip keeps the threshold well below the wall whatever the noise is.
 
 Since ``G`` is high on both sides of the wall, the core stops about a ``gradient_sigma_mm`` inside
-the lumen. It is then grown on, as in :func:`region_growing`, by at most ``boundary_voxels``
-voxels into voxels brighter than the half-way level between the vessel and the tissue beyond the
-rim (the half-maximum rule), and enclosed holes are filled, in 3D and in the face slices.
+the lumen. It is then grown on, as in :func:`region_growing`, by at most ``boundary_mm`` (or
+``boundary_voxels`` voxels) into voxels brighter than the half-way level between the vessel and the
+tissue beyond the rim (the half-maximum rule), and enclosed holes are filled, in 3D and in the face slices.
 The seed window, rim step and hole filling are those of :mod:`region_growing`.
 """
 
@@ -140,9 +140,10 @@ def gradient_growing(
     report(0.6, "connected low-gradient core found")
 
     structure = ndimage.generate_binary_structure(3, 1 if params.connectivity == 6 else 3)
-    box = bounding_box(region, margin=2 * params.boundary_voxels + 3)
-    if params.boundary_voxels:
-        _grow_past_the_wall(volume.array[box], region[box], vessel_mean, upper, params, structure)
+    steps = rim_steps(params, volume.spacing_mm)
+    box = bounding_box(region, margin=2 * steps + 3)
+    if steps:
+        _grow_past_the_wall(volume.array[box], region[box], vessel_mean, upper, params, structure, steps)
         report(0.8, "rim added up to the half-maximum level")
     fill_holes_and_cut_leaks(region, box, seeds, volume.spacing_mm, params, report, brighter=volume.array > upper)
 
@@ -152,23 +153,30 @@ def gradient_growing(
     return LabelMap(region.astype(np.uint8), volume.spacing_mm, volume.origin_mm, volume.direction)
 
 
+def rim_steps(params: GradientGrowingParams, spacing_mm) -> int:
+    """Voxel steps of the rim growth: ``boundary_mm`` over the smallest voxel size, else ``boundary_voxels``."""
+    if params.boundary_mm is None:
+        return params.boundary_voxels
+    return math.ceil(params.boundary_mm / min(spacing_mm) - 1e-9)
+
+
 def _grow_past_the_wall(values: np.ndarray, core: np.ndarray, vessel_mean: float, upper: float,
-                        params: GradientGrowingParams, structure: np.ndarray) -> None:
-    """Grow ``core`` in place by up to ``boundary_voxels`` voxels above the half-maximum level.
+                        params: GradientGrowingParams, structure: np.ndarray, steps: int) -> None:
+    """Grow ``core`` in place by up to ``steps`` voxels above the half-maximum level.
 
     Like the rim step of :func:`region_growing`, but the tissue level is sampled in a shell
-    beyond the rim (``boundary_voxels + 1`` to ``2 · boundary_voxels + 2`` voxels from the core):
+    beyond the rim (``steps + 1`` to ``2 · steps + 2`` voxels from the core):
     the gradient stop leaves the core a few voxels inside the wall, where the shell right next to
     it is still lumen. ``values`` and ``core`` are views of the same box.
     """
-    reach = ndimage.binary_dilation(core, structure, iterations=params.boundary_voxels + 1)
-    shell = ndimage.binary_dilation(reach, structure, iterations=params.boundary_voxels + 1) & ~reach
+    reach = ndimage.binary_dilation(core, structure, iterations=steps + 1)
+    shell = ndimage.binary_dilation(reach, structure, iterations=steps + 1) & ~reach
     if not shell.any():
         return
     tissue = float(np.median(values[shell]))
     level = tissue + params.boundary_level * (vessel_mean - tissue)
     allowed = (values >= level) & (values <= upper)
-    for _ in range(params.boundary_voxels):
+    for _ in range(steps):
         added = ndimage.binary_dilation(core, structure) & allowed & ~core
         if not added.any():
             break
