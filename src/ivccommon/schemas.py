@@ -296,3 +296,35 @@ class SegmentationRequest(BaseModel):
 
     segmentation: SegmentationParams
     surface: SurfaceParams = Field(default_factory=SurfaceParams)
+
+
+class VesselWallParams(BaseModel):
+    """The vein wall as a linear elastic thin shell (science.md §5; MPa, mm)."""
+
+    youngs_modulus_mpa: float = Field(0.26, gt=0, le=1000, description="E of the wall, MPa (the paper's 2.6e6 dyn/cm²)")
+    poisson_ratio: float = Field(0.45, ge=0, lt=0.5, description="ν of the wall (assumed: veins are compressible)")
+    thickness_mm: float = Field(0.5, gt=0, le=5, description="wall thickness, mm (assumed: no source found)")
+    deformable: bool = Field(True, description="let the wall deform under the filter (false: a rigid wall)")
+
+
+class PlacementParams(BaseModel):
+    """Where and how a filter is placed (mm, degrees, °C)."""
+
+    below_renal_mm: float = Field(
+        2.0, ge=0, le=150, description="apex this far below the inferior edge of the lowest renal vein, along the "
+        "centerline, mm"
+    )
+    apex_mm: Point3 | None = Field(None, description="explicit apex, LPS mm (with axis); overrides below_renal_mm")
+    axis: Point3 | None = Field(None, description="explicit device axis, apex towards the legs (with apex_mm)")
+    tilt_deg: float = Field(0.0, ge=0, le=45, description="deliberate tilt of the device axis from the centerline, deg")
+    sheath_diameter_mm: float = Field(3.0, gt=0.5, le=10, description="inner diameter of the delivery sheath, mm")
+    temperature_c: float = Field(37.0, ge=15, le=45, description="body temperature, °C")
+    wall: VesselWallParams = Field(default_factory=VesselWallParams)
+
+    @model_validator(mode="after")
+    def _check(self) -> PlacementParams:
+        if (self.apex_mm is None) != (self.axis is None):
+            raise ValueError("apex_mm and axis go together: give both or neither")
+        if self.axis is not None and sum(v * v for v in self.axis) < 1e-12:
+            raise ValueError("axis must not be the zero vector")
+        return self

@@ -812,7 +812,7 @@ def _insertion(junction: np.ndarray, renal: np.ndarray, r_trunk: float) -> np.nd
     return centre + float((junction - centre) @ direction) * direction
 
 
-def _infrarenal_path(centerline: Centerline) -> tuple[str | None, np.ndarray | None, np.ndarray | None, list[str]]:
+def infrarenal_path(centerline: Centerline) -> tuple[str | None, np.ndarray | None, np.ndarray | None, list[str]]:
     """Name, polyline from the confluence to the inferior renal edge (ordered upwards), warnings."""
     warnings: list[str] = []
     names = centerline.names
@@ -881,7 +881,7 @@ def measure_vessel(label: LabelMap, centerline: Centerline, *, params: Centerlin
     """Infrarenal IVC cross-section (median over stations), length, landmarks and branch lengths."""
     params = params or CenterlineParams()
     warnings = list(centerline.warnings)
-    name, path, _, w = _infrarenal_path(centerline)
+    name, path, _, w = infrarenal_path(centerline)
     warnings.extend(w)
     j = centerline.junctions_mm
     if path is None:

@@ -1,0 +1,111 @@
+"""Where a filter goes: the apex point and device axis in the patient's IVC (LPS mm).
+
+By default the apex sits on the infrarenal centerline ``below_renal_mm`` below the inferior edge of
+the lowest renal vein (clinical practice: apex just below the renals), and the device axis (apex →
+legs, the device's +z) follows the centerline downwards, averaged over ±5 mm. An explicit apex and
+axis override this. A deliberate tilt turns the axis about a line perpendicular to it (towards the
+patient's anterior, -y, unless the axis is itself anterior).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ivccommon.errors import InvalidInputError
+from ivccommon.schemas import PlacementParams, VesselMeasurements
+from ivccommon.surface.centerline import Centerline, infrarenal_path
+
+TANGENT_HALF_WINDOW_MM = 5.0
+
+
+@dataclass(frozen=True)
+class PlacementSite:
+    """Apex (mm), unit device axis (apex → legs), the local centerline direction and the room below."""
+
+    apex_mm: np.ndarray
+    axis: np.ndarray
+    centerline_tangent: np.ndarray
+    landing_length_mm: float | None = None  # centerline length from the apex down to the iliac confluence
+    warnings: list[str] = field(default_factory=list)
+
+
+def placement_site(centerline: Centerline, params: PlacementParams) -> PlacementSite:
+    """The apex and axis for ``params`` on the patient's infrarenal centerline."""
+    _, path, _, warnings = infrarenal_path(centerline)
+    if params.apex_mm is not None:
+        apex = np.asarray(params.apex_mm, dtype=float)
+        axis = _unit(np.asarray(params.axis, dtype=float))
+        tangent = _tangent_near(path, apex) if path is not None else axis
+        if float(np.dot(tangent, axis)) < 0:
+            tangent = -tangent
+        landing = None
+    else:
+        if path is None:
+            raise InvalidInputError("no infrarenal IVC on the centerline to place the filter on; give an apex and axis")
+        s = _arc(path)
+        s_apex = s[-1] - params.below_renal_mm
+        if s_apex <= 0:
+            raise InvalidInputError(
+                f"the apex {params.below_renal_mm:g} mm below the renal veins would lie below the iliac confluence: "
+                f"the infrarenal IVC is only {s[-1]:.0f} mm long")
+        apex = _point_at(path, s, s_apex)
+        tangent = -_unit(_point_at(path, s, s_apex + TANGENT_HALF_WINDOW_MM)
+                         - _point_at(path, s, s_apex - TANGENT_HALF_WINDOW_MM))
+        axis = tangent
+        landing = float(s_apex)
+    if params.tilt_deg:
+        axis = _tilted(axis, params.tilt_deg)
+    return PlacementSite(apex, axis, tangent, landing, list(warnings))
+
+
+def fit_warnings(site: PlacementSite, measurements: VesselMeasurements | None, *, device_length_mm: float,
+                 indicated_mm: tuple[float, float]) -> list[str]:
+    """Warnings on the fit of a device (its length, mm, and indicated caval diameter range, mm) to the vessel."""
+    out = []
+    if site.landing_length_mm is not None and device_length_mm > site.landing_length_mm:
+        out.append(f"the device ({device_length_mm:.0f} mm) is longer than the infrarenal IVC below its apex "
+                   f"({site.landing_length_mm:.0f} mm): its legs reach the iliac confluence")
+    if measurements is not None:
+        major, minor = measurements.infrarenal.major_axis_mm, measurements.infrarenal.minor_axis_mm
+        low, high = indicated_mm
+        if major > high:
+            out.append(f"the IVC's major axis ({major:.1f} mm) exceeds the device's indicated maximum ({high:g} mm): "
+                       "risk of migration")
+        if minor < low:
+            out.append(f"the IVC's minor axis ({minor:.1f} mm) is below the device's indicated minimum ({low:g} mm)")
+    return out
+
+
+def _tilted(axis: np.ndarray, degrees: float) -> np.ndarray:
+    anterior = np.array([0.0, -1.0, 0.0])
+    hinge = np.cross(axis, anterior)
+    if np.linalg.norm(hinge) < 1e-6:
+        hinge = np.cross(axis, [1.0, 0.0, 0.0])
+    hinge = _unit(hinge)
+    angle = np.radians(degrees)
+    # Rodrigues' rotation of ``axis`` about ``hinge`` (perpendicular to it)
+    return _unit(axis * np.cos(angle) + np.cross(hinge, axis) * np.sin(angle))
+
+
+def _tangent_near(path: np.ndarray, point: np.ndarray) -> np.ndarray:
+    s = _arc(path)
+    k = int(np.argmin(np.linalg.norm(path - point, axis=1)))
+    return -_unit(_point_at(path, s, s[k] + TANGENT_HALF_WINDOW_MM) - _point_at(path, s, s[k] - TANGENT_HALF_WINDOW_MM))
+
+
+def _arc(points: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+
+
+def _point_at(points: np.ndarray, s: np.ndarray, s_query: float) -> np.ndarray:
+    s_query = float(np.clip(s_query, 0.0, s[-1]))
+    return np.array([np.interp(s_query, s, points[:, a]) for a in range(3)])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    if n < 1e-12:
+        raise InvalidInputError("a direction of zero length")
+    return np.asarray(v, dtype=float) / n
