@@ -41,11 +41,16 @@ openapi: install
 	$(BIN)/python -m services.api.openapi > openapi/openapi.json
 
 benchmark: install services
+	@bash scripts/system-packages.sh --benchmark
 	$(BIN)/python benchmarks/pipeline_stages.py
 	$(BIN)/python benchmarks/upload_memory.py
 	$(BIN)/python benchmarks/surface_smoothing.py
 	$(BIN)/python benchmarks/surface_chain.py
 	$(BIN)/python benchmarks/surface_accuracy.py
+	$(BIN)/python benchmarks/segmentation_accuracy.py
+	$(BIN)/python benchmarks/region_growing_large.py
+	$(BIN)/python benchmarks/beam_vs_calculix.py
+	$(BIN)/python benchmarks/crimp_release.py
 
 lint: install
 	$(BIN)/ruff check .
