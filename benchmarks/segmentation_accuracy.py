@@ -85,8 +85,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--resolutions", default=",".join(RESOLUTIONS), help="comma-separated resolutions")
     parser.add_argument("--anatomies", default=",".join(ALL_ANATOMIES), help="comma-separated anatomies")
+    parser.add_argument("--table", action="store_true", help="print the saved results as Markdown tables and stop")
     args = parser.parse_args()
     rows = _previous_rows()
+    if args.table:
+        print(markdown_tables(sorted(rows.values(), key=_order)))
+        return
     for resolution in args.resolutions.split(","):
         for anatomy in args.anatomies.split(","):
             for noise in NOISE_HU:
@@ -95,6 +99,33 @@ def main() -> None:
                 save("segmentation_accuracy", {"rows": sorted(rows.values(), key=_order)})
                 for row in new:
                     print(_line(row), flush=True)
+
+
+def markdown_tables(rows: list[dict]) -> str:
+    """One table per resolution: a row per anatomy and noise, a cell per method (Dice, HD95 mm, volume %)."""
+    methods = (*SEEDED, "intelligent-scissors")
+    out = []
+    for resolution in RESOLUTIONS:
+        mine = [r for r in rows if r["resolution"] == resolution]
+        if not mine:
+            continue
+        out += [f"`{resolution}` resolution — each cell: Dice / HD95 (mm) / volume error (%)", "",
+                "| anatomy | noise (HU) | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+        cases = sorted({(r["anatomy"], r["noise_hu"]) for r in mine},
+                       key=lambda c: (ALL_ANATOMIES.index(c[0]), c[1]))
+        for anatomy, noise in cases:
+            cells = []
+            for method in methods:
+                row = next((r for r in mine if (r["anatomy"], r["noise_hu"], r["method"]) == (anatomy, noise, method)),
+                           None)
+                if row is None or "error" in row:
+                    cells.append("failed" if row else "—")
+                    continue
+                renal = " †" if row.get("both_renal_veins") is False else ""
+                cells.append(f"{row['dice']:.3f} / {row['hd95_mm']:.2f} / {100 * row['volume_error']:+.1f}{renal}")
+            out.append(f"| {anatomy} | {noise:.0f} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
 
 
 def _key(row: dict) -> tuple:

@@ -33,6 +33,8 @@ from skimage.segmentation import watershed
 
 from ivccommon.segmentation.masks import bounding_box
 
+BRIGHT_REACH_VOXELS = 2
+"""Voxels brighter than the window count as lumen up to this many voxels from the region."""
 GUARD_GRID_MM = 0.8
 """The guard works on a grid of about this voxel size (mm): blocks of finer voxels are merged."""
 
@@ -61,8 +63,8 @@ def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic
         A structure is separate when its inscribed radius exceeds that of the waist joining it by
         more than this, mm (0 disables the guard).
     brighter : ndarray of bool, optional
-        Voxels brighter than the growth window. Those touching the region count as lumen for the
-        shape analysis: a bright artery grown at low noise is a sponge (its brightest voxels lie
+        Voxels brighter than the growth window. Those within ``BRIGHT_REACH_VOXELS`` of the region
+        count as lumen for the shape analysis: a bright artery grown at low noise is a sponge (its brightest voxels lie
         above the window), and the pores would hide its depth.
 
     Returns
@@ -76,7 +78,7 @@ def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic
     sub = region[box]
     lumen = sub
     if brighter is not None:
-        lumen = sub | (brighter[box] & ndimage.binary_dilation(sub))
+        lumen = sub | (brighter[box] & ndimage.binary_dilation(sub, iterations=BRIGHT_REACH_VOXELS))
     spacing_kji = np.asarray(spacing_mm, dtype=float)[::-1]
     factors = np.maximum(1, np.floor(GUARD_GRID_MM / spacing_kji)).astype(int)
     coarse = lumen if np.all(factors == 1) else block_reduce(lumen, tuple(factors), np.max)
