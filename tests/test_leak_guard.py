@@ -62,6 +62,15 @@ def test_region_growing_does_not_cross_into_the_aorta(touching, seed_names):
     assert aorta_fraction(grown, touching) < AORTA_MAX_FRACTION
 
 
+@pytest.mark.parametrize("resolution", ["patient", "idealized"])
+def test_a_porous_aorta_at_low_noise_is_cut_too(resolution):
+    """At 10 HU the window excludes a third of the aorta's voxels: the grown aorta is a sponge."""
+    phantom = make_phantom("touching-aorta", resolution, noise_hu=10.0)
+    grown = region_growing(phantom.ct, list(phantom.info.seeds.values())).array.astype(bool)
+    assert dice(grown, phantom.truth.array.astype(bool)) >= DICE_MIN
+    assert aorta_fraction(grown, phantom) < AORTA_MAX_FRACTION
+
+
 def test_gradient_growing_and_level_set_do_not_cross_into_the_aorta():
     phantom = make_phantom("touching-aorta", "patient", noise_hu=30.0, random_seed=3)
     seeds = list(phantom.info.seeds.values())
