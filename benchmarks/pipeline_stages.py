@@ -100,7 +100,7 @@ def main() -> None:
     seed = seed_indices(volume, seeds)[0]
     lower, upper, _ = seed_window(volume, seed[None], params)
     reference, _ = median_seconds(lambda: sitk_grow(image, seed, lower, upper), repeats=args.repeats)
-    flood_only = params.model_copy(update={"boundary_voxels": 0, "fill_holes": False})
+    flood_only = params.model_copy(update={"boundary_voxels": 0, "fill_holes": False, "leak_guard_mm": 0.0})
     ours_flood, _ = median_seconds(lambda: region_growing(volume, seeds, params=flood_only), repeats=args.repeats)
     record("region_growing_flood", ours_flood, reference, "SimpleITK ConnectedThreshold",
            note="same work as the reference: window and flood only")
@@ -108,7 +108,7 @@ def main() -> None:
     grown = label.array > 0
     dice = 2 * np.count_nonzero(grown & truth) / (np.count_nonzero(grown) + np.count_nonzero(truth))
     record("region_growing", ours, reference, "SimpleITK ConnectedThreshold",
-           note=f"Dice {dice:.4f} vs truth; ours adds the rim step and hole filling")
+           note=f"Dice {dice:.4f} vs truth; ours adds the rim step, hole filling and the leak guard")
 
     ours, raw = median_seconds(lambda: marching_cubes_surface(label), repeats=args.repeats)
     reference, _ = median_seconds(lambda: vtk_flying_edges(label.array, label.spacing_mm), repeats=args.repeats)
