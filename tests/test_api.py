@@ -202,3 +202,18 @@ def test_invalid_parameters_are_422(client, dicom_series):
     response = client.post(url, json=bad, headers=auth())
     assert response.status_code == 422
     assert "connectivity" in json.dumps(response.json())
+
+
+def test_placement_requests_are_checked_before_any_job(client, dicom_series):
+    study = upload(client, dicom_series).json()
+    queued = client.post(f"/v1/studies/{study['id']}/segmentations",
+                         json={"segmentation": {"seeds_mm": [[0, 0, 20]]}}, headers=auth()).json()
+    body = {"segmentation_job_id": queued["id"], "filter": "g2x-like"}
+    not_done = client.post("/v1/placements", json=body, headers=auth())
+    assert not_done.status_code == 409 and "once it has succeeded" in not_done.json()["detail"]
+    assert client.post("/v1/placements", json=body, headers=auth("beta")).status_code == 404  # not beta's job
+    unknown = client.post("/v1/placements", json={**body, "segmentation_job_id": "nope"}, headers=auth())
+    assert unknown.status_code == 404
+    bad = client.post("/v1/placements", json={**body, "placement": {"apex_mm": [0, 0, 0]}}, headers=auth())
+    assert bad.status_code == 422 and "apex_mm and axis go together" in json.dumps(bad.json())
+    assert client.post("/v1/placements", json=body).status_code == 401

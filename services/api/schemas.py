@@ -61,3 +61,4 @@ class JobPublic(BaseModel):
 
 class ErrorPublic(BaseModel):
     detail: str
+

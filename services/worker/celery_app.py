@@ -12,7 +12,9 @@ from celery import Celery
 
 from services.common.settings import Settings
 
-STAGE_TASKS = {"segment": "ivc.segment", "centerline": "ivc.centerline", "surface": "ivc.surface"}
+STAGE_TASKS = {
+    "segment": "ivc.segment", "centerline": "ivc.centerline", "surface": "ivc.surface", "place": "ivc.place",
+}
 """Celery task name of each pipeline stage."""
 
 

@@ -16,14 +16,15 @@ from pathlib import Path
 from celery.exceptions import Ignore, SoftTimeLimitExceeded
 from sqlalchemy import select
 
+from ivccommon.devices.model import design_from_dict
 from ivccommon.errors import IvcError
 from ivccommon.imaging.io import read_label_map, read_volume, write_volume
-from ivccommon.pipeline import build_surface, find_centerline, segment
+from ivccommon.pipeline import build_surface, find_centerline, place, segment
 from ivccommon.report.figures import segmentation_figure, surface_figure
-from ivccommon.schemas import SegmentationRequest
+from ivccommon.schemas import PlacementRequest, SegmentationRequest, VesselMeasurements
 from ivccommon.storage import ArtifactStore
 from ivccommon.surface.centerline import read_centerline, write_centerline
-from ivccommon.surface.mesh import write_surface
+from ivccommon.surface.mesh import read_surface, write_surface
 from services.common.db import (
     FINISHED_STATES,
     Artifact,
@@ -60,7 +61,7 @@ class StageContext:
         self.job_id = job.id
         self.tenant = job.tenant
         self.study_id = job.study_id
-        self.request = SegmentationRequest.model_validate(job.request)
+        self.request = job.request
         self.stage = stage
         self.stage_index = job.stages.index(stage)
         self.stage_count = len(job.stages)
@@ -81,15 +82,24 @@ class StageContext:
             job.progress = max(job.progress, round(overall, 4))
             job.message = f"{self.stage}: {message}"
 
-    def artifact_file(self, kind: str) -> Path:
-        """A copy, under its own file name, of an earlier stage's artifact of this job."""
+    @property
+    def segmentation_request(self) -> SegmentationRequest:
+        return SegmentationRequest.model_validate(self.request)
+
+    def artifact_file(self, kind: str, *, job_id: str | None = None, suffix: str = "") -> Path:
+        """A copy, under its own file name, of an earlier stage's artifact of this job (or of ``job_id``).
+
+        With several artifacts of ``kind``, the first by file name, or the one whose name ends in ``suffix``.
+        """
+        owner = job_id or self.job_id
         with Session() as session:
             record = session.scalars(
-                select(Artifact).where(Artifact.job_id == self.job_id, Artifact.kind == kind)
+                select(Artifact).where(Artifact.job_id == owner, Artifact.kind == kind,
+                                       Artifact.filename.endswith(suffix), Artifact.tenant == self.tenant)
                 .order_by(Artifact.filename)
             ).first()
         if record is None:
-            raise RuntimeError(f"job {self.job_id} has no {kind} artifact")
+            raise RuntimeError(f"job {owner} has no {kind} artifact")
         return store.copy_out(record.sha256, self.workdir / record.filename)
 
     def save(self, path: Path, *, kind: str, media_type: str, parameters: dict) -> None:
@@ -169,7 +179,7 @@ def _segment(context: StageContext) -> None:
         source = settings.study_dir / study.relative_path
     volume = read_volume(source)
     context.progress(0.2, "image read")
-    params = context.request.segmentation
+    params = context.segmentation_request.segmentation
     label = segment(volume, params, progress=lambda f, m: context.progress(0.2 + 0.7 * f, m))
     path = write_volume(label, context.workdir / "label.nrrd")
     context.save(path, kind="label", media_type="application/x-nrrd", parameters=params.model_dump())
@@ -180,7 +190,7 @@ def _segment(context: StageContext) -> None:
 
 def _centerline(context: StageContext) -> None:
     label = read_label_map(context.artifact_file("label"))
-    params = context.request.surface.centerline
+    params = context.segmentation_request.surface.centerline
     result = find_centerline(label, params, progress=lambda f, m: context.progress(0.9 * f, m))
     path = write_centerline(result.centerline, context.workdir / "centerline.vtp")
     context.save(path, kind="centerline", media_type="application/vnd.vtk.vtp+xml", parameters=params.model_dump())
@@ -192,7 +202,7 @@ def _centerline(context: StageContext) -> None:
 def _surface(context: StageContext) -> None:
     label = read_label_map(context.artifact_file("label"))
     centerline = read_centerline(context.artifact_file("centerline"))
-    params = context.request.surface
+    params = context.segmentation_request.surface
     result = build_surface(label, params, progress=lambda f, m: context.progress(0.9 * f, m),
                            centerline=centerline)
     parameters = params.model_dump()
@@ -204,6 +214,32 @@ def _surface(context: StageContext) -> None:
     context.save(quality, kind="surface-quality", media_type="application/json", parameters=parameters)
     picture = surface_figure(result.surface, context.workdir / "surface.png")
     context.save(picture, kind="figure", media_type="image/png", parameters=parameters)
+
+
+def _place(context: StageContext) -> None:
+    from ivccommon.placement.deploy import write_placement
+
+    request = PlacementRequest.model_validate({k: v for k, v in context.request.items() if k != "design"})
+    design = design_from_dict(context.request["design"], source=request.filter)
+    source = request.segmentation_job_id
+    vessel = read_surface(context.artifact_file("surface", job_id=source, suffix=".vtp"))
+    centerline = read_centerline(context.artifact_file("centerline", job_id=source))
+    measurements = VesselMeasurements.model_validate_json(
+        context.artifact_file("measurements", job_id=source).read_text())
+    placement = place(vessel, centerline, measurements, design, request.placement,
+                      progress=lambda f, m: context.progress(0.9 * f, m))
+    parameters = request.placement.model_dump(mode="json")
+    for path in write_placement(placement, context.workdir):
+        kind, media_type = PLACEMENT_ARTIFACTS[path.name]
+        context.save(path, kind=kind, media_type=media_type, parameters=parameters)
+
+
+PLACEMENT_ARTIFACTS = {
+    "placement.json": ("placement", "application/json"),
+    "filter_deployed.vtp": ("filter-deployed", "application/vnd.vtk.vtp+xml"),
+    "filter_deployed.stl": ("filter-deployed", "model/stl"),
+    "vessel_deformed.vtp": ("vessel-deformed", "application/vnd.vtk.vtp+xml"),
+}
 
 
 @celery.task(name=STAGE_TASKS["segment"])
@@ -219,3 +255,8 @@ def centerline_task(job_id: str) -> None:
 @celery.task(name=STAGE_TASKS["surface"])
 def surface_task(job_id: str) -> None:
     run_stage(job_id, "surface", _surface)
+
+
+@celery.task(name=STAGE_TASKS["place"])
+def place_task(job_id: str) -> None:
+    run_stage(job_id, "place", _place)

@@ -22,7 +22,7 @@ from pydantic import BaseModel
 
 from ivccommon.errors import EmptyResultError, InvalidInputError, IvcError
 
-COORDINATE_OPTIONS = ("--seed",)
+COORDINATE_OPTIONS = ("--seed", "--apex", "--axis")
 COORDINATES = re.compile(r"^-?\d*\.?\d+(e-?\d+)?(,-?\d*\.?\d+(e-?\d+)?){2}$", re.IGNORECASE)
 
 
@@ -189,6 +189,20 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, required=True, help="output directory")
     demo.add_argument("--anatomy", choices=ALL_ANATOMIES, default="idealized")
     add_filters_parser(commands)
+
+    place = commands.add_parser(
+        "place", help="place a filter in the vessel by finite elements",
+        description="Crimp the filter into the sheath, move it to the site, release it against the (elastic) vessel "
+        "wall. Writes DIR/placement.json, filter_deployed.vtp/.stl, vessel_deformed.vtp.")
+    place.add_argument("surface", type=Path, help="the vessel surface (.vtp with patches, or .stl)")
+    place.add_argument("--filter", required=True, metavar="NAME|FILE", help="a catalog design or a design .json")
+    place.add_argument("--out", type=Path, required=True, help="output directory")
+    place.add_argument("--below-renal-mm", type=float, help="apex this far below the lowest renal vein, mm")
+    place.add_argument("--apex", type=parse_point, metavar="X,Y,Z", help="explicit apex, LPS mm (with --axis)")
+    place.add_argument("--axis", type=parse_point, metavar="DX,DY,DZ", help="device axis, apex towards the legs")
+    place.add_argument("--tilt-deg", type=float, help="deliberate tilt from the centerline, degrees")
+    place.add_argument("--sheath-mm", type=float, help="inner diameter of the delivery sheath, mm (default 3)")
+    place.add_argument("--rigid-wall", action="store_true", help="keep the vessel wall rigid")
     return parser
 
 
@@ -197,7 +211,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         handlers = {"phantom": _phantom, "segment": _segment, "surface": _surface, "centerline": _centerline,
-                    "demo": _demo, "filters": _filters}
+                    "demo": _demo, "filters": _filters, "place": _place}
         handler = handlers[args.command]
         handler(args)
     except IvcError as error:
@@ -210,6 +224,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("ivc: interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def _place(args: argparse.Namespace) -> None:
+    from ivccommon.devices.model import load_design
+    from ivccommon.pipeline import place, vessel_centerline
+    from ivccommon.placement.deploy import write_placement
+    from ivccommon.schemas import PlacementParams, VesselWallParams
+    from ivccommon.surface.mesh import read_surface
+
+    given = {"below_renal_mm": args.below_renal_mm, "apex_mm": args.apex, "axis": args.axis,
+             "tilt_deg": args.tilt_deg, "sheath_diameter_mm": args.sheath_mm}
+    params = _validated(PlacementParams, **{k: v for k, v in given.items() if v is not None},
+                        wall=VesselWallParams(deformable=not args.rigid_wall))
+    design = load_design(args.filter)
+    progress = Progress("place")
+    progress(0.0, f"reading {args.surface.name}")
+    vessel = read_surface(args.surface)
+    found = vessel_centerline(vessel, progress=lambda f, m: progress(0.02 + 0.08 * f, m))
+    placement = place(vessel, found.centerline, found.measurements, design, params,
+                      progress=lambda f, m: progress(0.1 + 0.85 * f, m))
+    paths = write_placement(placement, args.out)
+    result = placement.result
+    progress.done(f"tilt {result.tilt_deg:.1f}°, penetration {result.max_wall_penetration_mm:.3f} mm, "
+                  f"prestrain {100 * result.prestrain_max:.1f}%")
+    for warning in result.warnings:
+        print(f"ivc: warning: {warning}", file=sys.stderr)
+    for path in paths:
+        print(path)
 
 
 def _filters(args: argparse.Namespace) -> None:

@@ -15,10 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ivccommon.devices.model import FilterDesign, design_facts
 from ivccommon.imaging.volume import LabelMap, Volume
+from ivccommon.placement.site import fit_warnings, placement_site
 from ivccommon.schemas import (
     BranchEnd,
     CenterlineParams,
+    PlacementParams,
     SegmentationParams,
     SurfaceParams,
     SurfaceQuality,
@@ -36,6 +39,7 @@ from ivccommon.surface.quality import surface_quality, truth_surface
 from ivccommon.surface.reconstruction import reconstruct_if_over_refined
 from ivccommon.surface.remeshing import remesh_isotropic
 from ivccommon.surface.smoothing import smooth_surface
+from ivccommon.surface.voxelization import label_from_surface
 
 ProgressCallback = Callable[[float, str], None]
 
@@ -84,6 +88,33 @@ def find_centerline(label: LabelMap, params: CenterlineParams, progress: Progres
     measurements = measure_vessel(label, centerline, params=params)
     report(1.0, "infrarenal IVC measured")
     return CenterlineResult(centerline, measurements)
+
+
+def vessel_centerline(surface: SurfaceMesh, params: CenterlineParams | None = None,
+                      progress: ProgressCallback | None = None) -> CenterlineResult:
+    """Centerline and measurements of a vessel given only as a surface (voxelized at 0.5 mm first)."""
+    report = progress or (lambda fraction, message: None)
+    label = label_from_surface(surface, spacing_mm=0.5)
+    report(0.2, "surface voxelized at 0.5 mm")
+    return find_centerline(label, params or CenterlineParams(), progress=lambda f, m: report(0.2 + 0.8 * f, m))
+
+
+def place(vessel: SurfaceMesh, centerline: Centerline, measurements: VesselMeasurements | None, design: FilterDesign,
+          params: PlacementParams, progress: ProgressCallback | None = None):
+    """Place ``design`` in ``vessel`` at the site ``params`` give on ``centerline``; fit warnings added.
+
+    Returns the :class:`ivccommon.placement.deploy.Placement` (imported here: the beam solver is
+    only loaded by the stages that place a filter).
+    """
+    from ivccommon.placement.deploy import place_filter
+
+    site = placement_site(centerline, params)
+    facts = design_facts(design)
+    warnings = fit_warnings(site, measurements, device_length_mm=facts.length_mm,
+                            indicated_mm=tuple(design.indicated_caval_diameter_mm))
+    placement = place_filter(vessel, design, site, params, progress=progress)
+    placement.result.warnings[:0] = [w for w in warnings if w not in placement.result.warnings]
+    return placement
 
 
 def build_surface(label: LabelMap, params: SurfaceParams, progress: ProgressCallback | None = None, *,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Point3 = tuple[float, float, float]
 SmoothingMethod = Literal["hc-laplacian", "laplacian", "taubin"]
@@ -328,3 +328,91 @@ class PlacementParams(BaseModel):
         if self.axis is not None and sum(v * v for v in self.axis) < 1e-12:
             raise ValueError("axis must not be the zero vector")
         return self
+
+
+class PlacementRequest(BaseModel):
+    """Place a filter in the vessel of a finished segmentation job."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    segmentation_job_id: str = Field(description="a succeeded segmentation job of yours; its surface is the vessel")
+    filter: str = Field(description="a catalog design or one of your own (see GET /v1/filters)")
+    placement: PlacementParams = Field(default_factory=PlacementParams)
+
+
+class PlacementMemberResult(BaseModel):
+    """One member (arm, leg, strut…) of a placed filter: its wall contact and strain (N, mm)."""
+
+    name: str
+    kind: str
+    in_contact: bool = Field(description="any of its nodes presses on the vessel wall")
+    contact_force_n: float = Field(description="sum of the magnitudes of its nodes' wall contact forces, N")
+    contact_length_mm: float = Field(description="wire length (tributary lengths of the nodes) in contact, mm")
+    contact_nodes: int
+    min_wall_distance_mm: float = Field(description="smallest gap between its wire surface and the wall, mm; "
+                                        "negative: it crosses the wall by that much")
+    max_penetration_mm: float = Field(description="deepest crossing of the wall by its wire surface, mm (0: none)")
+    hook_to_wall_mm: float | None = Field(None, description="gap between its hook tip's wire surface and the wall, "
+                                          "mm (negative: penetration); None without a hook tip")
+    hook_penetration_mm: float | None = Field(None, description="penetration of its hook tip into the wall, mm")
+    strain_max: float = Field(description="largest |fibre strain| deployed (at rest in the vessel)")
+    prestrain: float = Field(description="largest |fibre strain| crimped in the sheath")
+
+
+class PlacementResult(BaseModel):
+    """A virtual filter placement (LPS mm, N, degrees, s): fit, contact, strain, tilt and vein deformation."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    design: str
+    apex_mm: Point3 = Field(description="deployed apex position, LPS mm")
+    site_apex_mm: Point3 = Field(description="apex of the site the filter was released at, LPS mm")
+    axis: Point3 = Field(description="deployed device axis: apex → centroid of the leg tips (unit)")
+    site_axis: Point3 = Field(description="device axis at release (unit)")
+    centerline_tangent: Point3 = Field(description="local centerline direction the tilt is measured against (unit)")
+    tilt_deg: float = Field(description="angle between the deployed device axis and the local centerline, deg")
+    tilt_from_site_axis_deg: float = Field(description="angle between the deployed and the released axis, deg")
+    apex_shift_mm: float = Field(description="distance the apex moved from the site apex after detaching, mm")
+    max_wall_penetration_mm: float = Field(description="deepest crossing of the (deformed) wall by any wire surface, "
+                                           "mm: against the smoothed wall surface the contact acts on")
+    max_mesh_penetration_mm: float = Field(description="the same against the wall's triangles (their facets cut "
+                                           "sharp dents of a deformed wall by their sagitta), mm")
+    penetration_tolerance_mm: float
+    max_hook_penetration_mm: float | None = Field(description="deepest hook tip penetration, mm; None without hooks")
+    prestrain_max: float = Field(description="largest |fibre strain| crimped in the sheath")
+    prestrain_member: str
+    strain_max: float = Field(description="largest |fibre strain| deployed, at rest in the vessel")
+    strain_member: str
+    max_martensite_fraction_crimped: float | None = Field(description="superelastic alloys: largest ξ crimped")
+    sheath_diameter_mm: float
+    crimped_length_mm: float
+    indicated_caval_diameter_mm: tuple[float, float]
+    free_diameter_mm: float = Field(description="the design's free (unconstrained) diameter, mm")
+    vessel_major_diameter_mm: float = Field(description="largest lumen diameter across the landing zone, mm")
+    vessel_minor_diameter_mm: float = Field(description="smallest lumen diameter across the landing zone, mm")
+    members: list[PlacementMemberResult]
+    legs: int = Field(description="anchoring members reported below: the legs (every member if none is a leg)")
+    legs_in_contact: int
+    leg_force_min_n: float | None
+    leg_force_max_n: float | None
+    leg_force_mean_n: float | None
+    asymmetry: float | None = Field(description="(max − min) / mean of the leg contact forces; None without contact")
+    asymmetric: bool = Field(description="asymmetry above the reporting threshold")
+    total_contact_force_n: float = Field(description="sum of the magnitudes of all contact forces, N")
+    radial_force_n: float = Field(description="sum of the contact forces' components towards the deployed axis, N")
+    wall_deformable: bool
+    max_wall_displacement_mm: float = Field(description="largest displacement of the vein wall, mm (0: rigid)")
+    wall_iterations: int = Field(description="staggered filter–wall iterations (0: rigid wall)")
+    wall_change_mm: float | None = Field(description="last change of the wall displacement, mm")
+    wall_history: list[dict] = Field(default_factory=list)
+    wall_vertices: int = Field(description="vertices of the shell model of the wall (0: rigid)")
+    apex_holder_scale: float = Field(description="remaining share of the delivery system's hold on the hub (0: free)")
+    penalty_stiffness_n_per_mm: float
+    newton_iterations: int
+    cutbacks: int
+    n_elements: int
+    n_dofs: int
+    crimp_reused: bool = Field(False, description="the crimp was a copy of an earlier one (same design and sheath)")
+    timings: dict[str, float] = Field(description="seconds per phase: checks, crimp, transfer, release, wall "
+                                      "(wall_model, wall_flexibility within), detach, outputs, total")
+    warnings: list[str] = Field(default_factory=list)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from typing import TypeVar
 
-from fastapi import HTTPException, status
+from fastapi import HTTPException, Request, status
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from ivccommon.imaging.volume import VolumeGeometry
 from services.api.schemas import ArtifactPublic, GeometryPublic, JobPublic, StudyPublic
-from services.common.db import Artifact, Job, Study
+from services.common.db import Artifact, Job, JobState, Study, utcnow
 
 Record = TypeVar("Record", Study, Job, Artifact)
 
@@ -52,3 +52,16 @@ def job_public(session: Session, job: Job) -> JobPublic:
 
 def _columns(record) -> dict:
     return {column.key: getattr(record, column.key) for column in record.__table__.columns}
+
+
+def queue_job(request: Request, session: Session, job: Job) -> None:
+    """Record ``job`` and send its stages to the queue; 503 (and the job failed) when the broker is down."""
+    session.add(job)
+    session.commit()
+    try:
+        request.app.state.enqueue(job)
+    except Exception as error:  # broker down: the job cannot run, say so rather than leave it queued
+        job.state, job.error, job.finished_at = JobState.failed.value, "the job queue is unreachable", utcnow()
+        session.commit()
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "the job queue is unreachable; retry later") \
+            from error

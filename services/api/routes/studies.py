@@ -7,7 +7,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi import APIRouter, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
 from ivccommon.errors import ImageReadError
@@ -16,10 +16,17 @@ from ivccommon.schemas import SegmentationRequest
 from ivccommon.segmentation.scissors import check_control_points
 from ivccommon.segmentation.seeds import check_seed_intensities
 from services.api.deps import SessionDep, SettingsDep, TenantDep
-from services.api.routes.records import geometry_of, geometry_record, get_owned, job_public, study_public
+from services.api.routes.records import (
+    geometry_of,
+    geometry_record,
+    get_owned,
+    job_public,
+    queue_job,
+    study_public,
+)
 from services.api.schemas import ErrorPublic, JobPublic, StudyPublic
 from services.api.uploads import arrange_study, receive_files
-from services.common.db import Job, JobState, Study, new_id, utcnow
+from services.common.db import Job, Study, new_id
 
 router = APIRouter(prefix="/v1", tags=["studies"])
 
@@ -101,14 +108,6 @@ def request_segmentation(study_id: str, body: SegmentationRequest, request: Requ
         check_control_points(geometry, body.segmentation.control_points)
     job = Job(id=new_id(), tenant=tenant, study_id=study.id, kind="segmentation", stages=SEGMENTATION_STAGES,
               request=body.model_dump(mode="json"), task_ids=[new_id() for _ in SEGMENTATION_STAGES])
-    session.add(job)
-    session.commit()
-    try:
-        request.app.state.enqueue(job)
-    except Exception as error:  # broker down: the job cannot run, say so rather than leave it queued
-        job.state, job.error, job.finished_at = JobState.failed.value, "the job queue is unreachable", utcnow()
-        session.commit()
-        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "the job queue is unreachable; retry later") \
-            from error
+    queue_job(request, session, job)
     response.headers["Location"] = f"/v1/jobs/{job.id}"
     return job_public(session, job)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -218,6 +219,39 @@ def design_surface(design: FilterDesign, *, segments: int = DEFAULT_SEGMENTS) ->
                                            np.asarray(mesh.tri_verts, dtype=np.int64))
     face_patch, names = face_patches(design, vertices[faces].mean(axis=1))
     return SurfaceMesh(vertices, faces, face_patch, names)
+
+
+def moved_design(design: FilterDesign, node_positions: Mapping[str, Sequence[float]], *,
+                 rigid_parts: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None) -> FilterDesign:
+    """A copy of ``design`` with its nodes at ``node_positions`` (node id → [x, y, z] mm; nodes not given keep
+    theirs) and its rigid parts at ``rigid_parts`` (part name → (centre, axis)); not re-validated, so the
+    apex may have left the origin and the length changed (a deformed, e.g. deployed, state)."""
+    unknown = set(node_positions) - set(design.nodes)
+    if unknown:
+        raise InvalidInputError(f"design {design.name!r} has no node(s) {sorted(unknown)[:5]}")
+    nodes = dict(design.nodes)
+    for node, point in node_positions.items():
+        value = tuple(float(c) for c in np.asarray(point, dtype=float).reshape(3))
+        if not all(np.isfinite(value)):
+            raise InvalidInputError(f"node {node!r} has a non-finite position")
+        nodes[node] = value
+    parts = []
+    for part in design.rigid_parts:
+        if rigid_parts and part.name in rigid_parts:
+            centre, axis = rigid_parts[part.name]
+            part = part.model_copy(update={"center_mm": tuple(float(c) for c in np.asarray(centre).reshape(3)),
+                                           "axis": tuple(float(c) for c in _unit(np.asarray(axis, float)))})
+        parts.append(part)
+    return design.model_copy(update={"nodes": nodes, "rigid_parts": parts})
+
+
+def deployed_design_surface(design: FilterDesign, node_positions: Mapping[str, Sequence[float]], *,
+                            rigid_parts: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None,
+                            segments: int = DEFAULT_SEGMENTS) -> SurfaceMesh:
+    """The watertight surface of ``design`` swept along new node positions (see :func:`moved_design`), e.g. the
+    deployed shape of a placement, by the same sweep as :func:`design_surface`. Positions are in the device
+    frame (axis +z), which orients laser-cut struts radially; move the result to the patient afterwards."""
+    return design_surface(moved_design(design, node_positions, rigid_parts=rigid_parts), segments=segments)
 
 
 def _without_short_edges(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

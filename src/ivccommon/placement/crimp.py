@@ -43,6 +43,13 @@ points and fibres) at the fully crimped state — the strain the alloy must surv
 (docs/science.md §8: it should stay below ~6 %). For superelastic nitinol the largest martensite
 fraction and the share of transformed fibres at the crimped state are reported too.
 
+Reuse (virtual placement, :mod:`ivccommon.placement.deploy`): :func:`drive_parameter` is the generic
+continuation above — any parameter of the external forces (the sheath radius, a moving vessel wall, a
+holding spring) driven between single-step ``load_control`` calls with the predictor armed and halving
+cutbacks; :class:`SheathedDevice` (made by :func:`sheathe`) bundles a design's beam model, the sheath
+and the solver so that a caller may set its own supports and add its own external forces (wall
+contact) before crimping and releasing; :func:`crimped_figures` gives the prestrain figures.
+
 Assumptions and limits: rigid, frictionless, coaxial sheath with the radius changing uniformly along
 the whole device (not a sheath advancing from the apex); quasi-static; isothermal at ``temperature_c``;
 no wire–wire contact (wires may pass through each other and through the axis: the hooked leg ends
@@ -279,6 +286,254 @@ def _martensite(solver: StaticSolver) -> tuple[float | None, float | None]:
     return float(values.max()), float(np.mean(values > 1e-12))
 
 
+@dataclass
+class ContinuationStats:
+    """Counts kept by :func:`drive_parameter` over the calls it is given to (Newton iterations, steps, cutbacks)."""
+
+    iterations: int = 0
+    steps: int = 0
+    cutbacks: int = 0
+
+
+def drive_parameter(
+    solver: StaticSolver,
+    apply: Callable[[float, np.ndarray | None], None],
+    current: float,
+    target: float,
+    *,
+    max_cutbacks: int,
+    failure: Callable[[float, float, int, str], str],
+    on_converged: Callable[[float, float, SolverResult], None] | None = None,
+    stats: ContinuationStats | None = None,
+    error: type[IvcError] = CrimpError,
+) -> SolverResult:
+    """Take a parameter of the external forces from ``current`` to ``target``: one equilibrium per change.
+
+    ``apply(value, positions)`` sets the parameter (a sheath radius, a wall position…); with the
+    converged ``positions`` (n, 3) it also arms the external forces' predictor, with ``None`` it only
+    restores the value (after a failed change, the solver having restored its own state). Each change
+    is one single-step :meth:`StaticSolver.load_control` at the current load factor. A change that
+    does not converge is halved, up to ``max_cutbacks`` times in a row, then ``error`` is raised with
+    ``failure(trial, current, cutbacks, solver_message)``; after a converged half step the step
+    doubles again (never past ``target``). ``on_converged(previous, value, result)`` is called after
+    every converged change; ``stats`` accumulates iterations, steps and cutbacks. Returns the result
+    at ``target``.
+    """
+    h = target - current
+    failures = 0
+    while True:
+        trial = target if abs(target - current - h) <= 1e-12 * max(1.0, abs(target)) else current + h
+        apply(trial, solver.positions)
+        result = solver.load_control(n_steps=1, load_factor=solver.load_factor)
+        if not result.converged:
+            apply(current, None)
+            failures += 1
+            if stats is not None:
+                stats.cutbacks += 1
+            if failures > max_cutbacks:
+                raise error(failure(trial, current, failures - 1, result.message))
+            h *= 0.5
+            continue
+        failures = 0
+        if stats is not None:
+            stats.iterations += int(result.path.iterations[-1])
+            stats.steps += 1
+        if on_converged is not None:
+            on_converged(current, trial, result)
+        current = trial
+        if trial == target:
+            return result
+        h = float(np.sign(h)) * min(2.0 * abs(h), abs(target - current))
+
+
+def check_sheath_fit(design: FilterDesign, sheath_diameter_mm: float) -> float:
+    """The sheath's inner radius (mm) after checking that the diameter is valid and the rigid parts fit."""
+    if not (np.isfinite(sheath_diameter_mm) and sheath_diameter_mm > 0):
+        raise InvalidInputError(f"sheath_diameter_mm must be a positive number of mm, got {sheath_diameter_mm}")
+    sheath_radius = 0.5 * float(sheath_diameter_mm)
+    for part in design.rigid_parts:
+        if part.radius_mm > sheath_radius:
+            raise InvalidInputError(
+                f"design {design.name!r}: rigid part {part.name!r} (radius {part.radius_mm:g} mm) does not fit a "
+                f"sheath of {sheath_diameter_mm:g} mm inner diameter"
+            )
+    return sheath_radius
+
+
+@dataclass(eq=False)
+class SheathedDevice:
+    """A design's beam model in a coaxial sheath with its solver: the crimp/release machinery, reusable.
+
+    Made by :func:`sheathe`. :meth:`move_sheath` drives the sheath radius (mm) to a value through
+    :func:`drive_parameter`, recording one ``history`` entry per converged radius (as in
+    :attr:`CrimpResult.strain_history`); :meth:`crimp` and :meth:`release` take equal radius steps
+    between the open radius and the sheath radius. Other external forces (wall contact) may be added
+    to ``device.model`` at any time; supports must be set before :func:`sheathe` builds the solver.
+    """
+
+    design: FilterDesign
+    device: DeviceBeamModel
+    solver: StaticSolver
+    sheath: SheathContact
+    sheath_radius: float
+    open_radius: float
+    stiffness: float
+    max_cutbacks: int
+    history: list[dict[str, Any]] = field(default_factory=list)
+    stats: ContinuationStats = field(default_factory=ContinuationStats)
+    max_penetration: float = 0.0
+
+    @property
+    def contact_nodes(self) -> np.ndarray:
+        return self.sheath.nodes
+
+    def move_sheath(
+        self, radius: float, phase: str, on_step: Callable[[float, float, SolverResult], None] | None = None
+    ) -> SolverResult:
+        """Move the sheath to ``radius`` (mm) in halving substeps; ``on_step(previous, radius, result)`` after each."""
+
+        def apply(value: float, positions: np.ndarray | None) -> None:
+            self.sheath.set_radius(value, positions)
+
+        def failure(trial: float, current: float, cutbacks: int, message: str) -> str:
+            return (
+                f"{phase} {self.design.name!r}: no equilibrium at sheath diameter {2 * trial:.4g} mm (from "
+                f"{2 * current:.4g} mm) after {cutbacks} cutbacks ({message}); try more steps or another "
+                "penalty_factor"
+            )
+
+        def converged(previous: float, value: float, result: SolverResult) -> None:
+            penetration = self.sheath.penetration(result.positions)
+            max_pen = float(penetration.max(initial=0.0))
+            self.max_penetration = max(self.max_penetration, max_pen)
+            self.history.append(
+                {
+                    "phase": phase,
+                    "sheath_diameter_mm": round(2.0 * value, 6),
+                    "max_fibre_strain": round(float(result.max_fibre_strain.max()), 8),
+                    "max_penetration_mm": round(max(max_pen, 0.0), 8),
+                    "contact_nodes": int(np.count_nonzero(penetration > 0)),
+                    "iterations": int(result.path.iterations[-1]),
+                }
+            )
+            if on_step is not None:
+                on_step(previous, value, result)
+
+        return drive_parameter(
+            self.solver,
+            apply,
+            self.sheath.radius,
+            float(radius),
+            max_cutbacks=self.max_cutbacks,
+            failure=failure,
+            on_converged=converged,
+            stats=self.stats,
+        )
+
+    def crimp(self, steps: int, on_step: Callable[[float, float, SolverResult], None] | None = None) -> SolverResult:
+        """Close the sheath in ``steps`` equal decrements from its current radius to ``sheath_radius``."""
+        result = None
+        for radius in np.linspace(self.sheath.radius, self.sheath_radius, steps + 1)[1:]:
+            result = self.move_sheath(float(radius), "crimp", on_step)
+        return result
+
+    def release(
+        self,
+        steps: int,
+        on_step: Callable[[float, float, SolverResult], None] | None = None,
+        to_radius: float | None = None,
+    ) -> SolverResult:
+        """Open the sheath in ``steps`` equal increments to ``to_radius`` (default the open radius)."""
+        end = self.open_radius if to_radius is None else float(to_radius)
+        result = None
+        for radius in np.linspace(self.sheath.radius, end, steps + 1)[1:]:
+            result = self.move_sheath(float(radius), "release", on_step)
+        return result
+
+
+def sheathe(
+    design: FilterDesign,
+    *,
+    sheath_diameter_mm: float = 3.0,
+    temperature_c: float = 37.0,
+    penalty_factor: float = DEFAULT_PENALTY_FACTOR,
+    max_cutbacks: int = 8,
+    max_iterations: int = 20,
+    subdivide: int = 1,
+    supports: Callable[[DeviceBeamModel], None] | None = None,
+    externals: tuple = (),
+) -> SheathedDevice:
+    """The beam model of ``design`` (free shape) in an open sheath, ready to crimp (see the module doc).
+
+    ``supports(device)`` sets the supports (default: the primary master's six dofs fixed);
+    ``externals`` are further :class:`~ivccommon.placement.solver.ExternalForce` providers. The sheath
+    starts open, ``SHEATH_MARGIN_MM`` outside the free outer radius.
+    """
+    if not penalty_factor > 0:
+        raise InvalidInputError(f"penalty_factor must be > 0, got {penalty_factor}")
+    sheath_radius = check_sheath_fit(design, sheath_diameter_mm)
+    device = beam_model_from_design(design, temperature_c=temperature_c, subdivide=subdivide)
+    model = device.model
+    if supports is None:
+        model.fix(device.primary_master)
+    else:
+        supports(device)
+    contact_nodes = device.wire_nodes
+    half_size = device.node_half_size[contact_nodes]
+    if half_size.size and half_size.max() >= sheath_radius:
+        raise InvalidInputError(
+            f"design {design.name!r}: a section of {2 * half_size.max():g} mm does not fit a sheath of "
+            f"{sheath_diameter_mm:g} mm inner diameter"
+        )
+    x_free = model.coordinates
+    outer_free = np.hypot(x_free[contact_nodes, 0], x_free[contact_nodes, 1]) + half_size
+    open_radius = max(float(outer_free.max(initial=0.0)), sheath_radius) + SHEATH_MARGIN_MM
+    stiffness = penalty_stiffness(device, penalty_factor)
+    sheath = SheathContact(model.n_nodes, contact_nodes, half_size, stiffness, open_radius)
+    model.add_external(sheath)
+    for provider in externals:
+        model.add_external(provider)
+    solver = StaticSolver(model, SolverSettings(max_iterations=max_iterations, max_cutbacks=0))
+    return SheathedDevice(design, device, solver, sheath, sheath_radius, open_radius, stiffness, int(max_cutbacks))
+
+
+@dataclass(frozen=True)
+class CrimpedFigures:
+    """Strain figures of a crimped state (see :class:`CrimpResult`)."""
+
+    prestrain: float
+    prestrain_member: str
+    prestrain_by_member: dict[str, float]
+    max_martensite_fraction: float | None
+    transformed_fibre_share: float | None
+    crimped_max_radius_mm: float
+    crimped_outer_radius_mm: float
+    crimped_max_penetration_mm: float
+    warnings: list[str]
+
+
+def crimped_figures(sheathed: SheathedDevice, crimped: SolverResult) -> CrimpedFigures:
+    """Prestrain (largest |fibre strain|), per member, martensite and radii of the crimped state ``crimped``."""
+    device = sheathed.device
+    xi_max, xi_share = _martensite(sheathed.solver)
+    by_member = device.member_max_strain(crimped.max_fibre_strain)
+    prestrain = float(crimped.max_fibre_strain.max())
+    nodes = sheathed.contact_nodes
+    radial = np.hypot(crimped.positions[nodes, 0], crimped.positions[nodes, 1])
+    half_size = device.node_half_size[nodes]
+    return CrimpedFigures(
+        prestrain=prestrain,
+        prestrain_member=max(by_member, key=by_member.get),
+        prestrain_by_member=by_member,
+        max_martensite_fraction=xi_max,
+        transformed_fibre_share=xi_share,
+        crimped_max_radius_mm=float(radial.max(initial=0.0)),
+        crimped_outer_radius_mm=float((radial + half_size).max(initial=0.0)),
+        crimped_max_penetration_mm=max(float(sheathed.sheath.penetration(crimped.positions).max(initial=0.0)), 0.0),
+        warnings=_strain_warnings(device, prestrain, by_member),
+    )
+
+
 def crimp_and_release(
     design: FilterDesign,
     *,
@@ -305,101 +560,31 @@ def crimp_and_release(
     release_steps = steps if release_steps is None else release_steps
     if steps < 1 or release_steps < 1:
         raise InvalidInputError(f"crimp needs steps >= 1 and release_steps >= 1, got {steps} and {release_steps}")
-    if not (np.isfinite(sheath_diameter_mm) and sheath_diameter_mm > 0):
-        raise InvalidInputError(f"sheath_diameter_mm must be a positive number of mm, got {sheath_diameter_mm}")
-    if not penalty_factor > 0:
-        raise InvalidInputError(f"penalty_factor must be > 0, got {penalty_factor}")
-    sheath_radius = 0.5 * float(sheath_diameter_mm)
-    for part in design.rigid_parts:
-        if part.radius_mm > sheath_radius:
-            raise InvalidInputError(
-                f"design {design.name!r}: rigid part {part.name!r} (radius {part.radius_mm:g} mm) does not fit a "
-                f"sheath of {sheath_diameter_mm:g} mm inner diameter"
-            )
-
-    device = beam_model_from_design(design, temperature_c=temperature_c, subdivide=subdivide)
-    model = device.model
-    model.fix(device.primary_master)
-    contact_nodes = device.wire_nodes
-    half_size = device.node_half_size[contact_nodes]
-    if half_size.size and half_size.max() >= sheath_radius:
-        raise InvalidInputError(
-            f"design {design.name!r}: a section of {2 * half_size.max():g} mm does not fit a sheath of "
-            f"{sheath_diameter_mm:g} mm inner diameter"
-        )
-    x_free = model.coordinates
-    outer_free = np.hypot(x_free[contact_nodes, 0], x_free[contact_nodes, 1]) + half_size
-    open_radius = max(float(outer_free.max(initial=0.0)), sheath_radius) + SHEATH_MARGIN_MM
-    stiffness = penalty_stiffness(device, penalty_factor)
-    sheath = SheathContact(model.n_nodes, contact_nodes, half_size, stiffness, open_radius)
-    model.add_external(sheath)
-    solver = StaticSolver(model, SolverSettings(max_iterations=max_iterations, max_cutbacks=0))
-
-    history: list[dict[str, Any]] = []
-    totals = {"iterations": 0, "cutbacks": 0, "steps": 0, "penetration": 0.0}
-    travel = 2.0 * (open_radius - sheath_radius)
+    sheathed = sheathe(
+        design,
+        sheath_diameter_mm=sheath_diameter_mm,
+        temperature_c=temperature_c,
+        penalty_factor=penalty_factor,
+        max_cutbacks=max_cutbacks,
+        max_iterations=max_iterations,
+        subdivide=subdivide,
+    )
+    device = sheathed.device
+    x_free = device.model.coordinates
+    travel = 2.0 * (sheathed.open_radius - sheathed.sheath_radius)
     done = [0.0]
 
-    def settle(radius: float, phase: str) -> SolverResult:
-        """Move the sheath to ``radius`` with halving substeps; returns the converged solver result."""
-        current = sheath.radius
-        h = radius - current
-        failures = 0
-        while True:
-            trial = radius if abs(radius - current - h) <= 1e-12 * max(1.0, abs(radius)) else current + h
-            sheath.set_radius(trial, solver.positions)
-            result = solver.load_control(n_steps=1, load_factor=solver.load_factor)
-            if not result.converged:
-                sheath.set_radius(current)  # back to the converged state's radius (the solver restored its state)
-                failures += 1
-                totals["cutbacks"] += 1
-                if failures > max_cutbacks:
-                    raise CrimpError(
-                        f"{phase} {design.name!r}: no equilibrium at sheath diameter {2 * trial:.4g} mm (from "
-                        f"{2 * current:.4g} mm) after {failures - 1} cutbacks ({result.message}); try more steps "
-                        f"or another penalty_factor"
-                    )
-                h *= 0.5
-                continue
-            failures = 0
-            iterations = int(result.path.iterations[-1])
-            penetration = sheath.penetration(result.positions)
-            max_pen = float(penetration.max(initial=0.0))
-            totals["iterations"] += iterations
-            totals["steps"] += 1
-            totals["penetration"] = max(totals["penetration"], max_pen)
-            history.append(
-                {
-                    "phase": phase,
-                    "sheath_diameter_mm": round(2.0 * trial, 6),
-                    "max_fibre_strain": round(float(result.max_fibre_strain.max()), 8),
-                    "max_penetration_mm": round(max(max_pen, 0.0), 8),
-                    "contact_nodes": int(np.count_nonzero(penetration > 0)),
-                    "iterations": iterations,
-                }
-            )
-            done[0] += abs(trial - current)
+    def report(phase: str) -> Callable[[float, float, SolverResult], None]:
+        def on_step(previous: float, radius: float, result: SolverResult) -> None:
+            done[0] += abs(radius - previous)
             if progress is not None:
-                progress(min(done[0] / travel, 1.0) if travel > 0 else 1.0, f"{phase}: sheath Ø {2 * trial:.3f} mm")
-            current = trial
-            if trial == radius:
-                return result
-            h = float(np.sign(h)) * min(2.0 * abs(h), abs(radius - current))
+                progress(min(done[0] / travel, 1.0) if travel > 0 else 1.0, f"{phase}: sheath Ø {2 * radius:.3f} mm")
 
-    result = None
-    for radius in np.linspace(open_radius, sheath_radius, steps + 1)[1:]:
-        result = settle(float(radius), "crimp")
-    crimped = result
-    crimped_positions = crimped.positions
-    xi_max, xi_share = _martensite(solver)
-    by_member = device.member_max_strain(crimped.max_fibre_strain)
-    prestrain_member = max(by_member, key=by_member.get)
-    radial = np.hypot(crimped_positions[contact_nodes, 0], crimped_positions[contact_nodes, 1])
-    crimped_pen = float(sheath.penetration(crimped_positions).max(initial=0.0))
+        return on_step
 
-    for radius in np.linspace(sheath_radius, open_radius, release_steps + 1)[1:]:
-        result = settle(float(radius), "release")
-    released = result
+    crimped = sheathed.crimp(steps, report("crimp"))
+    figures = crimped_figures(sheathed, crimped)
+    released = sheathed.release(release_steps, report("release"))
     distance = np.linalg.norm(released.positions - x_free, axis=1)
     return_error = float(distance.max())
 
@@ -413,31 +598,31 @@ def crimp_and_release(
         sheath_diameter_mm=float(sheath_diameter_mm),
         crimp_steps=int(steps),
         release_steps=int(release_steps),
-        penalty_stiffness_n_per_mm=stiffness,
-        prestrain=float(crimped.max_fibre_strain.max()),
-        prestrain_member=prestrain_member,
-        prestrain_by_member=by_member,
-        max_martensite_fraction=xi_max,
-        transformed_fibre_share=xi_share,
-        crimped_max_radius_mm=float(radial.max(initial=0.0)),
-        crimped_outer_radius_mm=float((radial + half_size).max(initial=0.0)),
+        penalty_stiffness_n_per_mm=sheathed.stiffness,
+        prestrain=figures.prestrain,
+        prestrain_member=figures.prestrain_member,
+        prestrain_by_member=figures.prestrain_by_member,
+        max_martensite_fraction=figures.max_martensite_fraction,
+        transformed_fibre_share=figures.transformed_fibre_share,
+        crimped_max_radius_mm=figures.crimped_max_radius_mm,
+        crimped_outer_radius_mm=figures.crimped_outer_radius_mm,
         free_length_mm=z_extent(x_free),
-        crimped_length_mm=z_extent(crimped_positions),
-        max_penetration_mm=max(totals["penetration"], 0.0),
-        crimped_max_penetration_mm=max(crimped_pen, 0.0),
+        crimped_length_mm=z_extent(crimped.positions),
+        max_penetration_mm=max(sheathed.max_penetration, 0.0),
+        crimped_max_penetration_mm=figures.crimped_max_penetration_mm,
         return_error_mm=return_error,
         return_error_fraction=return_error / float(design.length_mm),
         released_max_fibre_strain=float(released.max_fibre_strain.max()),
-        newton_iterations=int(totals["iterations"]),
-        converged_steps=int(totals["steps"]),
-        cutbacks=int(totals["cutbacks"]),
+        newton_iterations=int(sheathed.stats.iterations),
+        converged_steps=int(sheathed.stats.steps),
+        cutbacks=int(sheathed.stats.cutbacks),
         wall_seconds=time.perf_counter() - start_time,
         n_elements=device.n_elements,
         n_dofs=device.n_dofs,
-        strain_history=history,
-        warnings=_strain_warnings(device, float(crimped.max_fibre_strain.max()), by_member),
+        strain_history=sheathed.history,
+        warnings=figures.warnings,
         free_positions=x_free,
-        crimped_positions=crimped_positions,
+        crimped_positions=crimped.positions,
         released_positions=released.positions,
         device=device,
     )
