@@ -128,3 +128,20 @@ def test_scissors_from_a_control_point_file_and_its_errors(tmp_path, capsys):
     assert "needs control_points" in capsys.readouterr().err
     assert main(["segment", str(tmp_path / "ct.nrrd"), "--out", str(out)]) == 2  # region growing without seeds
     assert "at least one seed" in capsys.readouterr().err
+
+
+def test_place_a_filter_from_the_command_line(tmp_path, capsys):
+    from ivccommon.surface.mesh import write_surface
+    from tests.test_placement import capped_tube
+
+    vessel = write_surface(capped_tube(12.0), tmp_path / "tube.vtp")  # a straight 24 mm tube along +z
+    out = tmp_path / "placed"
+    assert main(["place", str(vessel), "--filter", "g2x-like", "--out", str(out), "--apex", "0,0,0",
+                 "--axis", "0,0,1", "--rigid-wall"]) == 0
+    result = json.loads((out / "placement.json").read_text())
+    assert result["tilt_deg"] < 1.0 and result["max_wall_penetration_mm"] <= 0.05
+    assert sum(m["in_contact"] for m in result["members"] if m["kind"] == "leg") == 6
+    for name in ("filter_deployed.vtp", "filter_deployed.stl", "vessel_deformed.vtp"):
+        assert (out / name).stat().st_size > 0
+    assert main(["place", str(vessel), "--filter", "g2x-like", "--out", str(out), "--apex", "0,0,0"]) == 2
+    assert "apex_mm and axis go together" in capsys.readouterr().err

@@ -229,7 +229,7 @@ def _place(context: StageContext) -> None:
     placement = place(vessel, centerline, measurements, design, request.placement,
                       progress=lambda f, m: context.progress(0.9 * f, m))
     parameters = request.placement.model_dump(mode="json")
-    for path in write_placement(placement, context.workdir):
+    for path in write_placement(placement, context.workdir).values():
         kind, media_type = PLACEMENT_ARTIFACTS[path.name]
         context.save(path, kind=kind, media_type=media_type, parameters=parameters)
 

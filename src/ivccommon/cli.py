@@ -241,10 +241,17 @@ def _place(args: argparse.Namespace) -> None:
     progress = Progress("place")
     progress(0.0, f"reading {args.surface.name}")
     vessel = read_surface(args.surface)
-    found = vessel_centerline(vessel, progress=lambda f, m: progress(0.02 + 0.08 * f, m))
-    placement = place(vessel, found.centerline, found.measurements, design, params,
+    try:
+        found = vessel_centerline(vessel, progress=lambda f, m: progress(0.02 + 0.08 * f, m))
+        centerline, measurements = found.centerline, found.measurements
+    except EmptyResultError as error:
+        if params.apex_mm is None:
+            raise InvalidInputError(f"no infrarenal IVC found on the vessel ({error}); give --apex and --axis") \
+                from None
+        centerline, measurements = None, None
+    placement = place(vessel, centerline, measurements, design, params,
                       progress=lambda f, m: progress(0.1 + 0.85 * f, m))
-    paths = write_placement(placement, args.out)
+    paths = write_placement(placement, args.out).values()
     result = placement.result
     progress.done(f"tilt {result.tilt_deg:.1f}°, penetration {result.max_wall_penetration_mm:.3f} mm, "
                   f"prestrain {100 * result.prestrain_max:.1f}%")

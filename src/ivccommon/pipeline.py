@@ -99,7 +99,8 @@ def vessel_centerline(surface: SurfaceMesh, params: CenterlineParams | None = No
     return find_centerline(label, params or CenterlineParams(), progress=lambda f, m: report(0.2 + 0.8 * f, m))
 
 
-def place(vessel: SurfaceMesh, centerline: Centerline, measurements: VesselMeasurements | None, design: FilterDesign,
+def place(vessel: SurfaceMesh, centerline: Centerline | None, measurements: VesselMeasurements | None,
+          design: FilterDesign,
           params: PlacementParams, progress: ProgressCallback | None = None):
     """Place ``design`` in ``vessel`` at the site ``params`` give on ``centerline``; fit warnings added.
 

@@ -101,8 +101,8 @@ def service(database_url, tmp_path):
         drop_queue(settings)
 
 
-def wait_for(client, job_id: str, worker) -> dict:
-    deadline = time.monotonic() + JOB_TIMEOUT_S
+def wait_for(client, job_id: str, worker, *, timeout_s: float = JOB_TIMEOUT_S) -> dict:
+    deadline = time.monotonic() + timeout_s
     seen = []
     while time.monotonic() < deadline:
         job = client.get(f"/v1/jobs/{job_id}", headers=auth()).json()
@@ -112,7 +112,7 @@ def wait_for(client, job_id: str, worker) -> dict:
             return job
         assert worker.poll() is None, "the worker process died"
         time.sleep(0.3)
-    raise AssertionError(f"job {job_id} did not finish in {JOB_TIMEOUT_S} s: {job}")
+    raise AssertionError(f"job {job_id} did not finish in {timeout_s} s: {job}")
 
 
 def upload(client, paths) -> dict:
@@ -238,3 +238,33 @@ def test_a_cancelled_job_is_not_run(service, phantom_series):
     final = client.get(f"/v1/jobs/{job['id']}", headers=auth()).json()
     assert final["state"] == "cancelled"
     assert worker.poll() is None
+
+
+def test_a_filter_is_placed_in_the_segmented_vessel(service, database_url, phantom_series, tmp_path):
+    """POST /v1/placements on a finished segmentation: the placement stage runs in the worker process.
+
+    Once, on SQLite (the database is not what this tests), and on a rigid wall: a whole placement takes
+    minutes on the CI machine; the elastic wall is tested in tests/test_placement.py.
+    """
+    if database_url:
+        pytest.skip("the placement job is run once, on SQLite")
+    client, worker, worker_log = service
+    phantom, slices = phantom_series
+    study = upload(client, slices)
+    segmented = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
+    assert segmented["state"] == "succeeded", (segmented, worker_log.read_text()[-3000:])
+    body = {"segmentation_job_id": segmented["id"], "filter": "g2x-like",
+            "placement": {"wall": {"deformable": False}}}
+    response = client.post("/v1/placements", json=body, headers=auth())
+    assert response.status_code == 202, response.text
+    job = wait_for(client, response.json()["id"], worker, timeout_s=900)
+    assert job["state"] == "succeeded", (job, worker_log.read_text()[-3000:])
+    artifacts = {a["filename"]: a for a in job["artifacts"]}
+    assert {"placement.json", "filter_deployed.vtp", "filter_deployed.stl", "vessel_deformed.vtp"} <= set(artifacts)
+    result = client.get(artifacts["placement.json"]["url"], headers=auth()).json()
+    assert result["max_wall_penetration_mm"] <= 0.05 and result["tilt_deg"] < 15.0
+    legs = [m for m in result["members"] if m["kind"] == "leg"]
+    assert len(legs) == 6 and all(m["in_contact"] for m in legs)
+    (tmp_path / "vessel.vtp").write_bytes(client.get(artifacts["vessel_deformed.vtp"]["url"], headers=auth()).content)
+    assert read_surface(tmp_path / "vessel.vtp").patch_names[0] == "wall"
+    assert client.get(artifacts["placement.json"]["url"], headers=auth("beta")).status_code == 404

@@ -59,6 +59,7 @@ held; Euler–Bernoulli beams with elastic torsion.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -95,7 +96,8 @@ class SheathContact:
     :meth:`set_radius` with the converged positions arms the predictor: the next evaluation (the
     solver's first, at the start of an analysis) treats the nodes then in contact as two-sided springs
     to the new radius and ignores the others, unless no node was in contact; every later evaluation is
-    the exact one-sided law.
+    the exact one-sided law. ``node_scale`` (per contact node, default 1) scales each node's penalty: a
+    placement fades it to 0 for the wires the vessel wall has caught (they have left the sheath).
     """
 
     n_nodes: int
@@ -104,6 +106,7 @@ class SheathContact:
     stiffness: float
     radius: float
     _glued: np.ndarray | None = field(default=None, repr=False)
+    node_scale: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.nodes = np.asarray(self.nodes, dtype=int).reshape(-1)
@@ -112,9 +115,11 @@ class SheathContact:
             raise InvalidInputError(f"sheath penalty stiffness must be > 0 N/mm, got {self.stiffness}")
 
     def penetration(self, positions: np.ndarray) -> np.ndarray:
-        """p = r + a − R (mm) of every contact node at ``positions`` (n, 3); positive inside the sheath wall."""
+        """p = r + a − R (mm) of every contact node at ``positions`` (n, 3); positive inside the sheath wall
+        (−∞ for nodes whose ``node_scale`` is 0)."""
         p = np.asarray(positions, dtype=float)[self.nodes]
-        return np.hypot(p[:, 0], p[:, 1]) + self.half_size - self.radius
+        pen = np.hypot(p[:, 0], p[:, 1]) + self.half_size - self.radius
+        return pen if self.node_scale is None else np.where(self.node_scale > 0.0, pen, -np.inf)
 
     def set_radius(self, radius: float, positions: np.ndarray | None = None) -> None:
         """Move the sheath to ``radius`` (mm); with the current (converged) ``positions``, arm the predictor."""
@@ -132,12 +137,16 @@ class SheathContact:
             self._glued = None
         else:
             active = (gap > 0.0) & (r > _AXIS_MIN_MM)
+        if self.node_scale is not None:
+            active &= self.node_scale > 0.0
+        k = self.stiffness if self.node_scale is None else self.stiffness * self.node_scale[active]
         nodes, gap, r = self.nodes[active], gap[active], r[active]
+        k = np.broadcast_to(k, gap.shape)
         radial = p[active, :2] / r[:, None]
         force = np.zeros((self.n_nodes, 6))
-        force[nodes, :2] = -self.stiffness * gap[:, None] * radial
+        force[nodes, :2] = -(k * gap)[:, None] * radial
         outer = radial[:, :, None] * radial[:, None, :]
-        block = self.stiffness * (outer + (gap / r)[:, None, None] * (np.eye(2) - outer))
+        block = k[:, None, None] * (outer + (gap / r)[:, None, None] * (np.eye(2) - outer))
         base = 6 * nodes[:, None, None]
         rows = np.broadcast_to(base + np.arange(2)[None, :, None], block.shape)
         cols = np.broadcast_to(base + np.arange(2)[None, None, :], block.shape)
@@ -462,12 +471,15 @@ def sheathe(
     subdivide: int = 1,
     supports: Callable[[DeviceBeamModel], None] | None = None,
     externals: tuple = (),
+    line_search_trigger: float = math.inf,
 ) -> SheathedDevice:
     """The beam model of ``design`` (free shape) in an open sheath, ready to crimp (see the module doc).
 
     ``supports(device)`` sets the supports (default: the primary master's six dofs fixed);
-    ``externals`` are further :class:`~ivccommon.placement.solver.ExternalForce` providers. The sheath
-    starts open, ``SHEATH_MARGIN_MM`` outside the free outer radius.
+    ``externals`` are further :class:`~ivccommon.placement.solver.ExternalForce` providers;
+    ``line_search_trigger`` is the solver's (see :class:`~ivccommon.placement.solver.SolverSettings`:
+    a finite value, e.g. 10, backtracks Newton steps that overshoot, as when a soft wire loses a stiff
+    contact). The sheath starts open, ``SHEATH_MARGIN_MM`` outside the free outer radius.
     """
     if not penalty_factor > 0:
         raise InvalidInputError(f"penalty_factor must be > 0, got {penalty_factor}")
@@ -493,7 +505,8 @@ def sheathe(
     model.add_external(sheath)
     for provider in externals:
         model.add_external(provider)
-    solver = StaticSolver(model, SolverSettings(max_iterations=max_iterations, max_cutbacks=0))
+    settings = SolverSettings(max_iterations=max_iterations, max_cutbacks=0, line_search_trigger=line_search_trigger)
+    solver = StaticSolver(model, settings)
     return SheathedDevice(design, device, solver, sheath, sheath_radius, open_radius, stiffness, int(max_cutbacks))
 
 

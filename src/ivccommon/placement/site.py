@@ -31,9 +31,12 @@ class PlacementSite:
     warnings: list[str] = field(default_factory=list)
 
 
-def placement_site(centerline: Centerline, params: PlacementParams) -> PlacementSite:
-    """The apex and axis for ``params`` on the patient's infrarenal centerline."""
-    _, path, _, warnings = infrarenal_path(centerline)
+def placement_site(centerline: Centerline | None, params: PlacementParams) -> PlacementSite:
+    """The apex and axis for ``params`` on the patient's infrarenal centerline (None: only an explicit site)."""
+    if centerline is None:
+        path, warnings = None, ["no centerline: the tilt is measured against the given axis"]
+    else:
+        _, path, _, warnings = infrarenal_path(centerline)
     if params.apex_mm is not None:
         apex = np.asarray(params.apex_mm, dtype=float)
         axis = _unit(np.asarray(params.axis, dtype=float))

@@ -1,0 +1,43 @@
+"""Placements: a filter placed by finite elements in the vessel of a finished segmentation job."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, Request, Response, status
+from sqlalchemy import select
+
+from ivccommon.schemas import PlacementRequest
+from services.api.deps import SessionDep, TenantDep
+from services.api.routes.filters import find_design
+from services.api.routes.records import get_owned, job_public, queue_job
+from services.api.schemas import ErrorPublic, JobPublic
+from services.common.db import Artifact, Job, JobState, new_id
+
+router = APIRouter(prefix="/v1", tags=["placements"])
+
+PLACEMENT_STAGES = ["place"]
+ERRORS = {code: {"model": ErrorPublic} for code in (401, 404, 409, 422, 503)}
+
+
+@router.post("/placements", status_code=status.HTTP_202_ACCEPTED, response_model=JobPublic, responses=ERRORS)
+def request_placement(body: PlacementRequest, request: Request, response: Response, session: SessionDep,
+                      tenant: TenantDep) -> JobPublic:
+    """Queue the placement of ``filter`` in the surface of a segmentation job (crimp, release, contact, wall).
+
+    The job's artifacts are `placement.json`, `filter_deployed.vtp`/`.stl` and `vessel_deformed.vtp`.
+    """
+    source = get_owned(session, Job, body.segmentation_job_id, tenant)
+    if source.kind != "segmentation":
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"job {source.id} is not a segmentation job")
+    if source.state != JobState.succeeded:
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            f"segmentation job {source.id} is {source.state}; place a filter once it has succeeded")
+    surfaces = session.scalars(select(Artifact).where(Artifact.job_id == source.id, Artifact.kind == "surface"))
+    if not any(a.filename.endswith(".vtp") for a in surfaces):
+        raise HTTPException(status.HTTP_409_CONFLICT, f"segmentation job {source.id} has no vessel surface")
+    design, _ = find_design(session, tenant, body.filter)
+    job = Job(id=new_id(), tenant=tenant, study_id=source.study_id, kind="placement", stages=PLACEMENT_STAGES,
+              request={**body.model_dump(mode="json"), "design": design.model_dump(mode="json")},
+              task_ids=[new_id() for _ in PLACEMENT_STAGES])
+    queue_job(request, session, job)
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    return job_public(session, job)

@@ -1,0 +1,379 @@
+"""Virtual filter placement: crimp, position, release, wall contact, vein deformation (mm, N, degrees).
+
+Acceptance (tolerances where they are checked):
+
+- straight capped round tubes of 16, 20, 24 and 28 mm (0.8 mm triangles, 120 mm long) with a centred
+  ``g2x-like`` on the elastic wall: every leg touches the wall, no wire surface crosses the (smoothed)
+  wall by more than 0.05 mm, tilt below 1°, the mean contact force per leg falls as the diameter grows,
+  and the cross-section at the leg tips turns six-lobed (the dominant angular harmonic of the radial
+  wall displacement at the leg-tip ring is 6);
+- the same 24 mm tube with a rigid wall: no displacement, no wire beyond the wall triangles by more than
+  0.05 mm, and the legs press harder than on the yielding wall;
+- an oval 26 × 16 mm tube: the legs press unevenly by a clear margin (spread > 10 % of the mean), and the
+  result says so (``asymmetric``, a warning);
+- bad input is refused before any long solve, a solve that fails names its step;
+- the contact law's tangent matches finite differences (rigid and compliant wall).
+
+The tubes' rings have a multiple of 12 triangles so that the mesh shares the device's six-fold symmetry:
+the released hub is free to move sideways and its frictionless equilibrium is nearly neutral, so a
+mesh without that symmetry tilts the filter by a fraction of a degree (reported, not tested here).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from ivccommon.devices import catalog_design, design_facts
+from ivccommon.devices.export import deployed_design_surface, design_surface
+from ivccommon.errors import InvalidInputError
+from ivccommon.placement.deploy import (
+    PlacementError,
+    SmoothWall,
+    WallContact,
+    WallSurface,
+    check_site,
+    crimp_for_placement,
+    place_filter,
+    write_placement,
+)
+from ivccommon.placement.site import PlacementSite
+from ivccommon.schemas import PlacementParams, PlacementResult, VesselWallParams
+from ivccommon.surface.mesh import SurfaceMesh, read_surface
+
+DIAMETERS = (16.0, 20.0, 24.0, 28.0)
+TOLERANCE_MM = 0.05
+EDGE_MM = 0.8
+
+
+def capped_tube(a_mm: float, b_mm: float | None = None, *, length_mm: float = 120.0, z0_mm: float = -30.0,
+                edge_mm: float = EDGE_MM, multiple: int = 12) -> SurfaceMesh:
+    """An elliptic tube along +z (semi-axes a along x, b along y) with planar fan caps: patches wall, inlet, outlet.
+
+    Rings of n vertices (n a multiple of ``multiple``), every other ring turned by half a step, ~``edge_mm`` edges;
+    outward normals.
+    """
+    b_mm = a_mm if b_mm is None else b_mm
+    h = ((a_mm - b_mm) / (a_mm + b_mm)) ** 2
+    perimeter = np.pi * (a_mm + b_mm) * (1 + 3 * h / (10 + np.sqrt(4 - 3 * h)))
+    n = int(np.ceil(perimeter / edge_mm / multiple)) * multiple
+    m = int(np.ceil(length_mm / (edge_mm * np.sqrt(3) / 2)))
+    z = z0_mm + np.linspace(0.0, length_mm, m + 1)
+    rings = []
+    for k, zk in enumerate(z):
+        t = 2 * np.pi * (np.arange(n) + 0.5 * (k % 2)) / n
+        rings.append(np.column_stack([a_mm * np.cos(t), b_mm * np.sin(t), np.full(n, zk)]))
+    vertices = np.concatenate(rings + [np.array([[0.0, 0.0, z[0]], [0.0, 0.0, z[-1]]])])
+    j = np.arange(n)
+    faces = []
+    for k in range(m):
+        a0, a1 = k * n + j, k * n + (j + 1) % n
+        b0, b1 = a0 + n, a1 + n
+        if k % 2 == 0:
+            faces += [np.stack([a0, a1, b0], 1), np.stack([a1, b1, b0], 1)]
+        else:
+            faces += [np.stack([a0, b1, b0], 1), np.stack([a0, a1, b1], 1)]
+    wall = np.concatenate(faces)
+    bottom, top = (m + 1) * n, (m + 1) * n + 1
+    inlet = np.stack([np.full(n, bottom), (j + 1) % n, j], 1)
+    outlet = np.stack([np.full(n, top), m * n + j, m * n + (j + 1) % n], 1)
+    patch = np.concatenate([np.zeros(len(wall)), np.ones(n), np.full(n, 2)]).astype(np.int32)
+    return SurfaceMesh(vertices, np.concatenate([wall, inlet, outlet]), patch, ("wall", "inlet", "outlet"))
+
+
+def centred_site() -> PlacementSite:
+    return PlacementSite(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]))
+
+
+@pytest.fixture(scope="module")
+def design():
+    return catalog_design("g2x-like")
+
+
+@pytest.fixture(scope="module")
+def crimped(design):
+    """One crimp into the default 3 mm sheath, shared by the placements (each works on a copy)."""
+    return crimp_for_placement(design, PlacementParams())
+
+
+@pytest.fixture(scope="module")
+def tubes():
+    return {d: capped_tube(d / 2) for d in DIAMETERS}
+
+
+@pytest.fixture(scope="module")
+def placed(design, tubes, crimped):
+    """The elastic-wall placements in the round tubes, with their progress reports and wall times."""
+    out = {}
+    for diameter in DIAMETERS:
+        calls = []
+        start = time.perf_counter()
+        placement = place_filter(tubes[diameter], design, centred_site(), PlacementParams(), crimped=crimped,
+                                 progress=lambda f, m, calls=calls: calls.append((f, m)))
+        out[diameter] = (placement, calls, time.perf_counter() - start)
+    return out
+
+
+@pytest.fixture(scope="module")
+def rigid(design, tubes, crimped):
+    params = PlacementParams(wall=VesselWallParams(deformable=False))
+    return place_filter(tubes[24.0], design, centred_site(), params, crimped=crimped)
+
+
+@pytest.fixture(scope="module")
+def oval(design, crimped):
+    return place_filter(capped_tube(13.0, 8.0), design, centred_site(), PlacementParams(), crimped=crimped)
+
+
+def legs_of(result: PlacementResult):
+    return [m for m in result.members if m.kind == "leg"]
+
+
+def radial_harmonics(before: SurfaceMesh, after: SurfaceMesh, z_mm: float, half_width_mm: float = 0.8):
+    """Amplitudes (mm) of the angular harmonics 1…12 of the radial wall displacement in the ring around z."""
+    wall = np.unique(before.faces[before.face_patch == 0])
+    ring = wall[np.abs(before.vertices_mm[wall, 2] - z_mm) < half_width_mm]
+    phi = np.arctan2(before.vertices_mm[ring, 1], before.vertices_mm[ring, 0])
+    radial = np.column_stack([np.cos(phi), np.sin(phi)])
+    u = np.einsum("ij,ij->i", (after.vertices_mm - before.vertices_mm)[ring, :2], radial)
+    return np.array([abs(np.mean(u * np.exp(-1j * k * phi))) for k in range(1, 13)]), u
+
+
+# ----------------------------------------------------------------- round tubes, elastic wall
+@pytest.mark.parametrize("diameter", DIAMETERS)
+def test_centred_g2x_touches_with_every_leg_and_stays_straight(placed, diameter):
+    placement, _, _ = placed[diameter]
+    result = placement.result
+    legs = legs_of(result)
+    assert len(legs) == 6 and all(leg.in_contact and leg.contact_force_n > 0 for leg in legs)
+    assert result.legs_in_contact == 6
+    assert result.max_wall_penetration_mm < TOLERANCE_MM
+    assert all(leg.hook_to_wall_mm is not None and leg.hook_to_wall_mm > -TOLERANCE_MM for leg in legs)
+    assert result.tilt_deg < 1.0
+    assert result.apex_shift_mm < 0.5
+    assert result.wall_deformable and result.max_wall_displacement_mm > 0.1
+    assert not result.asymmetric
+    assert 0.01 < result.prestrain_max < 0.06 and result.strain_max < result.prestrain_max
+
+
+def test_leg_force_falls_as_the_vessel_widens(placed):
+    forces = [placed[d][0].result.leg_force_mean_n for d in DIAMETERS]
+    assert all(a > b for a, b in zip(forces[:-1], forces[1:], strict=True)), forces
+
+
+@pytest.mark.parametrize("diameter", DIAMETERS)
+def test_the_leg_tip_cross_section_turns_six_lobed(placed, tubes, diameter):
+    placement, _, _ = placed[diameter]
+    legs = [m for m in placement.device.design.members if m.kind == "leg"]
+    z_tips = float(np.mean([placement.node_positions[m.nodes[-1]][2] for m in legs]))
+    amplitudes, radial = radial_harmonics(tubes[diameter], placement.vessel_surface, z_tips)
+    assert int(np.argmax(amplitudes)) + 1 == 6, amplitudes
+    assert amplitudes[5] > 3 * np.delete(amplitudes, 5).max()
+    assert 0.0 < radial.max() <= placement.result.max_wall_displacement_mm + 1e-9
+    # the deformed vessel keeps its connectivity and patches, its caps stay where they were (far from the filter)
+    deformed = placement.vessel_surface
+    assert deformed.patch_names == ("wall", "inlet", "outlet")
+    assert np.array_equal(deformed.faces, tubes[diameter].faces)
+    caps = np.unique(deformed.faces[deformed.face_patch > 0])
+    assert np.abs(deformed.vertices_mm[caps] - tubes[diameter].vertices_mm[caps]).max() < 1e-9
+
+
+def test_a_shared_crimp_is_copied_not_changed(crimped, placed, design, tubes):
+    assert all(placed[d][0].result.crimp_reused for d in DIAMETERS)
+    assert placed[24.0][0].result.prestrain_max == pytest.approx(crimped.figures.prestrain)
+    assert crimped.sheathed.sheath.radius == pytest.approx(crimped.sheathed.sheath_radius)  # still crimped
+    with pytest.raises(InvalidInputError, match="was not made for"):
+        place_filter(tubes[24.0], design, centred_site(), PlacementParams(sheath_diameter_mm=4.0), crimped=crimped)
+
+
+def test_the_wall_iteration_converged_to_its_tolerance(placed):
+    for diameter in DIAMETERS:
+        result = placed[diameter][0].result
+        last = result.wall_history[-1]
+        assert last["change_mm"] <= max(0.01 * last["max_wall_displacement_mm"], 0.005)
+        assert result.wall_iterations == len(result.wall_history) >= 2
+        assert result.apex_holder_scale == 0.0  # the hub was released completely
+
+
+def test_progress_runs_through_every_phase_in_order(placed):
+    _, calls, _ = placed[24.0]
+    fractions = [f for f, _ in calls]
+    assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
+    phases = [m.split(":")[0] for _, m in calls]
+    order = ["checks", "crimp", "transfer", "release", "wall", "detach", "outputs"]
+    assert [p for p in order if p in phases] == order
+    assert all(phases.index(a) < phases.index(b) for a, b in zip(order[:-1], order[1:], strict=True))
+
+
+# ----------------------------------------------------------------- rigid wall
+def test_rigid_wall_stays_put_and_the_legs_press_harder(rigid, placed, tubes):
+    result = rigid.result
+    assert not result.wall_deformable and result.max_wall_displacement_mm == 0.0 and result.wall_iterations == 0
+    assert np.array_equal(rigid.vessel_surface.vertices_mm, tubes[24.0].vertices_mm)
+    assert result.max_mesh_penetration_mm < TOLERANCE_MM  # against the very triangles
+    assert result.max_wall_penetration_mm < TOLERANCE_MM
+    assert result.legs_in_contact == 6 and result.tilt_deg < 1.0
+    assert result.leg_force_mean_n > placed[24.0][0].result.leg_force_mean_n  # a yielding wall relieves the legs
+    # every wire node inside the lumen: radius + wire radius ≤ 12 mm + tolerance
+    wire = rigid.wire_positions[rigid.device.wire_nodes]
+    assert (np.hypot(wire[:, 0], wire[:, 1]) + 0.205).max() < 12.0 + TOLERANCE_MM
+
+
+def test_outputs_are_written_and_read_back(rigid, tmp_path):
+    paths = write_placement(rigid, tmp_path / "out")
+    assert {p.name for p in paths.values()} == {"placement.json", "filter_deployed.vtp", "filter_deployed.stl",
+                                                "vessel_deformed.vtp"}
+    data = json.loads((tmp_path / "out" / "placement.json").read_text())
+    for key in ("tilt_deg", "max_wall_penetration_mm", "prestrain_max", "strain_max", "apex_mm", "members",
+                "max_wall_displacement_mm", "warnings", "timings", "asymmetry"):
+        assert key in data
+    assert {"name", "kind", "in_contact", "contact_force_n", "contact_length_mm", "hook_to_wall_mm"} <= set(
+        data["members"][0])
+    assert {"crimp_s", "release_s", "wall_s", "total_s"} <= set(data["timings"])
+    vessel = read_surface(tmp_path / "out" / "vessel_deformed.vtp")
+    assert vessel.patch_names == ("wall", "inlet", "outlet") and len(vessel.vertices_mm) == len(
+        rigid.vessel_surface.vertices_mm)
+    stl = read_surface(tmp_path / "out" / "filter_deployed.stl")
+    # the deployed filter lies within the 24 mm tube and spans the device's deployed length
+    assert np.hypot(stl.vertices_mm[:, 0], stl.vertices_mm[:, 1]).max() < 12.0 + 0.05
+    assert stl.vertices_mm[:, 2].max() > 0.9 * design_facts(rigid.device.design).length_mm
+    assert not list((tmp_path / "out").glob(".*"))  # no temporary files left
+
+
+# ----------------------------------------------------------------- oval tube
+def test_an_oval_vessel_makes_the_legs_press_unevenly(oval):
+    result = oval.result
+    forces = np.array([leg.contact_force_n for leg in legs_of(result)])
+    assert result.legs_in_contact == 6
+    assert forces.max() > 1.1 * forces.min()
+    assert result.asymmetry is not None and result.asymmetry > 0.10 and result.asymmetric
+    assert any("unevenly" in w for w in result.warnings)
+    assert result.vessel_major_diameter_mm == pytest.approx(26.0, abs=0.3)
+    assert result.vessel_minor_diameter_mm == pytest.approx(16.0, abs=0.3)
+    assert result.max_wall_penetration_mm < TOLERANCE_MM
+    summary = json.loads(json.dumps(result.model_dump(mode="json")))
+    assert summary["asymmetric"] is True
+
+
+# ----------------------------------------------------------------- bad input
+def test_an_apex_outside_the_vessel_is_refused(design, tubes):
+    site = PlacementSite(np.array([15.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]))
+    with pytest.raises(InvalidInputError, match="outside the vessel"):
+        place_filter(tubes[24.0], design, site, PlacementParams())
+    far = PlacementSite(np.array([200.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]))
+    with pytest.raises(InvalidInputError, match="not inside the vessel"):
+        place_filter(tubes[24.0], design, far, PlacementParams())
+
+
+def test_a_vessel_narrower_than_the_sheath_is_refused(design):
+    with pytest.raises(InvalidInputError, match="narrower than the 3 mm sheath"):
+        place_filter(capped_tube(1.2, edge_mm=0.4), design, centred_site(), PlacementParams())
+    with pytest.raises(InvalidInputError, match="narrower than the 6 mm sheath"):
+        check_site(capped_tube(2.8, edge_mm=0.5), design, centred_site(), PlacementParams(sheath_diameter_mm=6.0))
+
+
+def test_fit_against_the_indication_is_warned(design):
+    wide = check_site(capped_tube(17.0), design, centred_site(), PlacementParams())
+    assert wide.major_mm == pytest.approx(34.0, abs=0.3)
+    assert any("exceeds the device's indicated maximum" in w for w in wide.warnings)
+    megacava = check_site(capped_tube(22.0), design, centred_site(), PlacementParams())
+    assert any("cannot reach the wall" in w for w in megacava.warnings)
+    narrow = check_site(capped_tube(6.5), design, centred_site(), PlacementParams())
+    assert any("below the device's indicated minimum" in w for w in narrow.warnings)
+    fine = check_site(capped_tube(11.0), design, centred_site(), PlacementParams())
+    assert fine.warnings == [] and fine.minor_mm == pytest.approx(22.0, abs=0.2)
+
+
+def test_bad_sites_and_surfaces_are_refused(design, tubes):
+    zero = PlacementSite(np.zeros(3), np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    with pytest.raises(InvalidInputError, match="zero length"):
+        place_filter(tubes[24.0], design, zero, PlacementParams())
+    with pytest.raises(InvalidInputError, match="SurfaceMesh"):
+        place_filter("vessel.vtp", design, centred_site(), PlacementParams())  # type: ignore[arg-type]
+    two = tubes[24.0]
+    unnamed = SurfaceMesh(two.vertices_mm, two.faces, two.face_patch, ("side", "inlet", "outlet"))
+    with pytest.raises(InvalidInputError, match="no 'wall' patch"):
+        place_filter(unnamed, design, centred_site(), PlacementParams())
+    with pytest.raises(InvalidInputError, match="does not fit"):
+        place_filter(tubes[24.0], design, centred_site(), PlacementParams(sheath_diameter_mm=2.0))
+
+
+def test_a_solve_that_does_not_converge_names_its_step(design, tubes):
+    with pytest.raises(PlacementError, match="^crimp: .*no equilibrium"):
+        place_filter(tubes[24.0], design, centred_site(), PlacementParams(), crimp_steps=1, max_iterations=1,
+                     max_cutbacks=1)
+
+
+# ----------------------------------------------------------------- the contact law
+def contact_on_tube(radius: float = 12.0, n: int = 8, seed: int = 1) -> tuple[WallContact, np.ndarray]:
+    tube = capped_tube(radius, length_mm=60.0)
+    faces = tube.faces[tube.face_patch == 0]
+    rng = np.random.default_rng(seed)
+    phi, z, depth = rng.uniform(0, 2 * np.pi, n), rng.uniform(-5, 5, n), rng.uniform(-0.3, 0.4, n)
+    points = np.column_stack([(radius - depth) * np.cos(phi), (radius - depth) * np.sin(phi), z])
+    contact = WallContact(n, np.arange(n), np.full(n, 0.2), 200.0, WallSurface(tube.vertices_mm, faces),
+                          SmoothWall(tube.vertices_mm, faces))
+    return contact, points
+
+
+def tangent_error(contact: WallContact, points: np.ndarray) -> tuple[float, float]:
+    rotations = np.tile(np.eye(3), (len(points), 1, 1))
+    _, stiffness = contact(points, rotations)
+    stiffness = stiffness.toarray()
+    worst, step = 0.0, 1e-6
+    for node in range(len(points)):
+        for axis in range(3):
+            plus, minus = points.copy(), points.copy()
+            plus[node, axis] += step
+            minus[node, axis] -= step
+            column = -(contact(plus, rotations)[0] - contact(minus, rotations)[0]).ravel() / (2 * step)
+            worst = max(worst, float(np.abs(column - stiffness[:, 6 * node + axis]).max()))
+    return worst, float(np.abs(stiffness).max())
+
+
+def test_the_contact_tangent_is_minus_the_force_derivative():
+    contact, points = contact_on_tube()
+    force, _ = contact(points, np.tile(np.eye(3), (len(points), 1, 1)))
+    pressing = contact.pressing(points)
+    assert pressing.any() and not pressing.all()
+    radial = np.column_stack([points[:, 0], points[:, 1], np.zeros(len(points))])
+    assert np.all(np.einsum("ij,ij->i", force[:, :3], radial)[pressing] < 0)  # pushed back into the lumen
+    error, scale = tangent_error(contact, points)
+    assert error < 1e-5 * scale
+    # coupled through a wall flexibility (symmetric positive definite), with reference forces
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(5, 5))
+    contact.couple(np.arange(5), 10.0 * (a @ a.T + 0.5 * np.eye(5)), rng.uniform(0, 0.01, 5))
+    contact.set_state(scale=0.7)
+    error, scale = tangent_error(contact, points)
+    assert error < 1e-5 * scale
+
+
+def test_the_smooth_wall_distance_matches_a_cylinder():
+    radius = 8.0
+    tube = capped_tube(radius, length_mm=60.0)
+    faces = tube.faces[tube.face_patch == 0]
+    smooth = SmoothWall(tube.vertices_mm, faces)
+    rng = np.random.default_rng(0)
+    phi, z, depth = rng.uniform(0, 2 * np.pi, 300), rng.uniform(-10, 10, 300), rng.uniform(-0.3, 0.5, 300)
+    points = np.column_stack([(radius - depth) * np.cos(phi), (radius - depth) * np.sin(phi), z])
+    f, gradient, defined = smooth.evaluate(points)
+    assert defined.all()
+    assert np.abs(f - depth).max() < 2e-3  # the facets' sagitta is 0.01 mm: the smooth surface follows the cylinder
+    assert np.abs(np.linalg.norm(gradient, axis=1) - 1.0).max() < 0.01
+
+
+def test_the_deployed_surface_sweeps_moved_nodes(design):
+    free = design_surface(design, segments=8)
+    same = deployed_design_surface(design, design.nodes, segments=8)
+    assert len(same.faces) == len(free.faces)
+    assert np.abs(same.vertices_mm.min(axis=0) - free.vertices_mm.min(axis=0)).max() < 1e-6
+    shifted = deployed_design_surface(design, {k: np.asarray(v) + [0.0, 0.0, 5.0] for k, v in design.nodes.items()},
+                                      rigid_parts={p.name: (np.asarray(p.center_mm) + [0, 0, 5.0], p.axis)
+                                                   for p in design.rigid_parts}, segments=8)
+    assert shifted.vertices_mm[:, 2].min() == pytest.approx(free.vertices_mm[:, 2].min() + 5.0, abs=1e-6)
+    with pytest.raises(InvalidInputError, match="no node"):
+        deployed_design_surface(design, {"nowhere": (0.0, 0.0, 0.0)})
