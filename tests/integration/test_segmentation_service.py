@@ -258,7 +258,7 @@ def test_a_filter_is_placed_in_the_segmented_vessel(service, database_url, phant
     response = client.post("/v1/placements", json=body, headers=auth())
     assert response.status_code == 202, response.text
     job = wait_for(client, response.json()["id"], worker, timeout_s=900)
-    assert job["state"] == "succeeded", (job, worker_log.read_text()[-3000:])
+    assert job["state"] == "succeeded", (job["error"], worker_log.read_text()[-3000:])
     artifacts = {a["filename"]: a for a in job["artifacts"]}
     assert {"placement.json", "filter_deployed.vtp", "filter_deployed.stl", "vessel_deformed.vtp"} <= set(artifacts)
     result = client.get(artifacts["placement.json"]["url"], headers=auth()).json()

@@ -96,8 +96,7 @@ class SheathContact:
     :meth:`set_radius` with the converged positions arms the predictor: the next evaluation (the
     solver's first, at the start of an analysis) treats the nodes then in contact as two-sided springs
     to the new radius and ignores the others, unless no node was in contact; every later evaluation is
-    the exact one-sided law. ``node_scale`` (per contact node, default 1) scales each node's penalty: a
-    placement fades it to 0 for the wires the vessel wall has caught (they have left the sheath).
+    the exact one-sided law.
     """
 
     n_nodes: int
@@ -106,7 +105,6 @@ class SheathContact:
     stiffness: float
     radius: float
     _glued: np.ndarray | None = field(default=None, repr=False)
-    node_scale: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.nodes = np.asarray(self.nodes, dtype=int).reshape(-1)
@@ -115,11 +113,9 @@ class SheathContact:
             raise InvalidInputError(f"sheath penalty stiffness must be > 0 N/mm, got {self.stiffness}")
 
     def penetration(self, positions: np.ndarray) -> np.ndarray:
-        """p = r + a − R (mm) of every contact node at ``positions`` (n, 3); positive inside the sheath wall
-        (−∞ for nodes whose ``node_scale`` is 0)."""
+        """p = r + a − R (mm) of every contact node at ``positions`` (n, 3); positive inside the sheath wall."""
         p = np.asarray(positions, dtype=float)[self.nodes]
-        pen = np.hypot(p[:, 0], p[:, 1]) + self.half_size - self.radius
-        return pen if self.node_scale is None else np.where(self.node_scale > 0.0, pen, -np.inf)
+        return np.hypot(p[:, 0], p[:, 1]) + self.half_size - self.radius
 
     def set_radius(self, radius: float, positions: np.ndarray | None = None) -> None:
         """Move the sheath to ``radius`` (mm); with the current (converged) ``positions``, arm the predictor."""
@@ -137,16 +133,12 @@ class SheathContact:
             self._glued = None
         else:
             active = (gap > 0.0) & (r > _AXIS_MIN_MM)
-        if self.node_scale is not None:
-            active &= self.node_scale > 0.0
-        k = self.stiffness if self.node_scale is None else self.stiffness * self.node_scale[active]
         nodes, gap, r = self.nodes[active], gap[active], r[active]
-        k = np.broadcast_to(k, gap.shape)
         radial = p[active, :2] / r[:, None]
         force = np.zeros((self.n_nodes, 6))
-        force[nodes, :2] = -(k * gap)[:, None] * radial
+        force[nodes, :2] = -self.stiffness * gap[:, None] * radial
         outer = radial[:, :, None] * radial[:, None, :]
-        block = k[:, None, None] * (outer + (gap / r)[:, None, None] * (np.eye(2) - outer))
+        block = self.stiffness * (outer + (gap / r)[:, None, None] * (np.eye(2) - outer))
         base = 6 * nodes[:, None, None]
         rows = np.broadcast_to(base + np.arange(2)[None, :, None], block.shape)
         cols = np.broadcast_to(base + np.arange(2)[None, None, :], block.shape)

@@ -101,6 +101,7 @@ ASYMMETRY_WARNING = 0.10  # (max − min) / mean leg force above this: the resul
 WALL_RELATIVE_TOLERANCE = 0.01
 WALL_ABSOLUTE_TOLERANCE_MM = 0.005
 WALL_MAX_ITERATIONS = 30
+FIRST_RELAXATION = 0.5  # under-relaxation of the first wall update (then quasi-Newton)
 FLEXIBILITY_UPDATE_MM = 2.0  # the flexibility is computed again where contact points slid farther than this
 WALL_MARGIN_MM = 12.0
 CONTACT_PATCH_MM = 1.5  # a node's contact force is spread over the wall within this radius of its point
@@ -980,33 +981,13 @@ def place_filter(
     # 4. release against the wall
     release_travel = max(sheathed.open_radius - sheathed.sheath_radius, _TINY)
 
-    sheath = sheathed.sheath
-    sheath.node_scale = np.ones(len(sheath.nodes))
-
-    def hand_over(result: SolverResult) -> SolverResult:
-        """Wires the wall has caught have left the sheath: fade the sheath's hold on them out (no double contact)."""
-        caught = contact.pressing(result.positions) & (sheath.node_scale > 0.0)
-        if not caught.any():
-            return result
-
-        def fade(value: float, positions: np.ndarray | None) -> None:
-            sheath.node_scale[caught] = 1.0 - value
-            sheath.set_radius(sheath.radius, positions)
-
-        def failure(trial: float, current: float, cutbacks: int, message: str) -> str:
-            return (f"release: no equilibrium handing {int(caught.sum())} wire nodes over from the sheath to the wall "
-                    f"({100 * trial:.0f} %, after {cutbacks} cutbacks: {message}); try more release steps")
-
-        return drive_parameter(solver, fade, 0.0, 1.0, max_cutbacks=8, failure=failure, stats=sheathed.stats,
-                               error=PlacementError)
-
     def release_step(previous: float, radius: float, result: SolverResult) -> None:
         report("release", (radius - sheathed.sheath_radius) / release_travel, f"sheath Ø {2 * radius:.2f} mm")
 
     try:
         released = None
         for radius in np.linspace(sheathed.sheath_radius, sheathed.open_radius, release_steps + 1)[1:]:
-            released = hand_over(sheathed.move_sheath(float(radius), "release", release_step))
+            released = sheathed.move_sheath(float(radius), "release", release_step)
             if not np.any(sheathed.sheath.penetration(released.positions) > 0.0):
                 # nothing touches the sheath any more: opening it further changes nothing
                 if radius < sheathed.open_radius:
@@ -1157,8 +1138,12 @@ class _WallCoupling:
         contact, base = self.contact, self.check.vertices
         _, q, _, _ = contact.forces(deployed.positions)
         which = self.candidates
-        planes = (q.closest[which], self.check.wall.normal_at(
-            WallQuery(q.distance[which], q.closest[which], q.outward[which], q.face[which], q.barycentric[which])))
+        # the tangent planes of the rigid law's level sets at the nodes, moved out to the wall: the same distance and
+        # direction as the rigid law there, so the switch to them changes nothing at the current state
+        points = deployed.positions[contact.nodes[which]]
+        distance, gradient = contact._distance(points)
+        normals = -gradient / np.linalg.norm(gradient, axis=1, keepdims=True)
+        planes = (points + distance[:, None] * normals, normals)
         contact.couple(which, self._flexibility(q, which), np.zeros(len(which)), planes)
         contact.set_state(scale=0.0, plane_weight=1.0)
         # 1. the wall's compliance, with the contact linearised on tangent planes at the rigid-wall contact points
@@ -1205,7 +1190,9 @@ class _WallCoupling:
                 stage: str) -> SolverResult:
         """Wall solves and filter solves until the wall displacement changes by less than the tolerance."""
         contact, base = self.contact, self.check.vertices
-        omega, residual_old = 1.0, None
+        history_r: list[np.ndarray] = []  # quasi-Newton memory: residuals, responses, forces of the past iterations
+        history_x: list[np.ndarray] = []
+        history_f: list[np.ndarray] = []
         for iteration in range(1, WALL_MAX_ITERATIONS + 1):
             forces, q, _, lam = contact.forces(deployed.positions)
             pressing = lam > 0.0
@@ -1233,18 +1220,28 @@ class _WallCoupling:
             if self.change <= max(WALL_RELATIVE_TOLERANCE * self.size, WALL_ABSOLUTE_TOLERANCE_MM):
                 self.u = u_new
                 return deployed
-            # Aitken's relaxation of the wall update (the plain fixed point oscillates: the wall overshoots)
-            residual = (u_new - self.u).ravel()
-            if residual_old is not None:
-                delta = residual - residual_old
-                if float(delta @ delta) > 0.0:
-                    omega = float(np.clip(-omega * float(residual_old @ delta) / float(delta @ delta), 0.1, 1.0))
-            residual_old = residual
-            entry["relaxation"] = round(omega, 4)
-            u_old = self.u
-            u_new = self.u + omega * (u_new - self.u)
-            self.u = u_new
+            # the next wall shape and reference forces: interface quasi-Newton, least squares (IQN-ILS, Degroote et
+            # al. 2009) over the past residuals r = H(x) − x of the wall displacement x; the reference forces follow
+            # with the same coefficients (the wall is linear in them); a first step is under-relaxed
+            residual, response, force = (u_new - self.u).ravel(), u_new.ravel(), lam[coupled].copy()
             reference_old = contact.reference
+            if history_r and len(history_f[-1]) == len(force):
+                v = np.stack([residual - r for r in history_r], axis=1)
+                w = np.stack([response - x for x in history_x], axis=1)
+                wf = np.stack([force - f for f in history_f], axis=1)
+                c = np.linalg.lstsq(v, -residual, rcond=1e-10)[0]
+                target, reference_new = response + w @ c, force + wf @ c
+                entry["quasi_newton_columns"] = len(history_r)
+            else:
+                history_r, history_x, history_f = [], [], []
+                target = self.u.ravel() + FIRST_RELAXATION * residual
+                reference_new = reference_old + FIRST_RELAXATION * (force - reference_old)
+            history_r.append(residual)
+            history_x.append(response)
+            history_f.append(force)
+            u_old = self.u
+            u_new = target.reshape(u_old.shape)
+            self.u = u_new
             compliance_old = contact.compliance
             compliance_new = compliance_old
             if len(joining) or slid > FLEXIBILITY_UPDATE_MM:
@@ -1255,9 +1252,10 @@ class _WallCoupling:
                 padded[: len(coupled), : len(coupled)] = compliance_old
                 compliance_old, compliance_new = padded, self._flexibility(q, everyone)
                 reference_old = np.concatenate([reference_old, lam[joining]])
+                reference_new = np.concatenate([reference_new, lam[joining]])
                 contact.couple(everyone, compliance_old, reference_old)
                 entry["flexibility_updated"] = True
-            reference_new = reference_old + omega * (lam[contact.coupled] - reference_old)
+                history_r, history_x, history_f = [], [], []  # the interface changed: start the memory again
 
             def step(alpha: float, positions: np.ndarray | None, u0=u_old, u1=u_new, r0=reference_old,
                      r1=reference_new, c0=compliance_old, c1=compliance_new) -> None:
