@@ -43,7 +43,7 @@ from ivccommon.segmentation.region_growing import (
     check_region_size,
     fill_holes_and_cut_leaks,
     flood_from_seeds,
-    seed_statistics,
+    seed_window,
     values_around_seeds,
 )
 from ivccommon.segmentation.seeds import seed_indices
@@ -115,9 +115,7 @@ def gradient_growing(
     params = params or GradientGrowingParams()
     report = progress or (lambda fraction, message: None)
     seeds = seed_indices(volume, seeds_mm)
-    vessel_mean, std = seed_statistics(volume, seeds, params.neighbourhood_radius_mm)
-    lower = params.lower_hu if params.lower_hu is not None else vessel_mean - params.window_sigma * std
-    upper = params.upper_hu if params.upper_hu is not None else vessel_mean + params.window_sigma * std
+    lower, upper, vessel_mean = seed_window(volume, seeds, params)
     report(0.1, f"window {lower:.0f} to {upper:.0f}")
 
     gradient = gradient_magnitude_mm(volume.array, volume.spacing_mm, params.gradient_sigma_mm)
@@ -145,7 +143,7 @@ def gradient_growing(
     if steps:
         _grow_past_the_wall(volume.array[box], region[box], vessel_mean, upper, params, structure, steps)
         report(0.8, "rim added up to the half-maximum level")
-    fill_holes_and_cut_leaks(region, box, seeds, volume.spacing_mm, params, report, brighter=volume.array > upper)
+    fill_holes_and_cut_leaks(region, box, seeds, volume, upper, params, report)
 
     count = check_region_size(region, min_voxels=params.min_voxels, max_volume_fraction=params.max_volume_fraction,
                               remedy=f"change the gradient threshold ({threshold:.1f} HU/mm) or narrow the window")

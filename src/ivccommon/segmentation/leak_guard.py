@@ -48,7 +48,7 @@ class LeakCut:
 
 
 def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic_mm: float, *,
-              brighter: np.ndarray | None = None) -> LeakCut:
+              values: np.ndarray | None = None, upper: float | None = None) -> LeakCut:
     """Remove, in place, the structures of the boolean ``region`` joined to the seeded vessel by a waist.
 
     Parameters
@@ -62,10 +62,11 @@ def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic
     min_dynamic_mm : float
         A structure is separate when its inscribed radius exceeds that of the waist joining it by
         more than this, mm (0 disables the guard).
-    brighter : ndarray of bool, optional
-        Voxels brighter than the growth window. Those within ``BRIGHT_REACH_VOXELS`` of the region
-        count as lumen for the shape analysis: a bright artery grown at low noise is a sponge (its brightest voxels lie
-        above the window), and the pores would hide its depth.
+    values, upper : ndarray (same shape as ``region``) and float, optional
+        The image and the growth window's upper bound. Voxels brighter than ``upper`` within
+        ``BRIGHT_REACH_VOXELS`` of the region count as lumen for the shape analysis: a bright
+        artery grown at low noise is a sponge (its brightest voxels lie above the window), and the
+        pores would hide its depth.
 
     Returns
     -------
@@ -77,8 +78,8 @@ def cut_leaks(region: np.ndarray, seeds_kji: np.ndarray, spacing_mm, min_dynamic
     box = bounding_box(region, margin=1)
     sub = region[box]
     lumen = sub
-    if brighter is not None:
-        lumen = sub | (brighter[box] & ndimage.binary_dilation(sub, iterations=BRIGHT_REACH_VOXELS))
+    if values is not None and upper is not None:
+        lumen = sub | ((values[box] > upper) & ndimage.binary_dilation(sub, iterations=BRIGHT_REACH_VOXELS))
     spacing_kji = np.asarray(spacing_mm, dtype=float)[::-1]
     factors = np.maximum(1, np.floor(GUARD_GRID_MM / spacing_kji)).astype(int)
     coarse = lumen if np.all(factors == 1) else block_reduce(lumen, tuple(factors), np.max)

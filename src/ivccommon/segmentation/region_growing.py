@@ -145,7 +145,7 @@ def region_growing(
     if params.boundary_voxels:
         _grow_rim(volume.array[box], region[box], vessel_mean, upper, params, structure)
         report(0.8, "partial-volume rim added")
-    fill_holes_and_cut_leaks(region, box, seeds, volume.spacing_mm, params, report, brighter=volume.array > upper)
+    fill_holes_and_cut_leaks(region, box, seeds, volume, upper, params, report)
 
     count = check_region_size(region, min_voxels=params.min_voxels, max_volume_fraction=params.max_volume_fraction,
                               remedy="narrow the window")
@@ -153,20 +153,19 @@ def region_growing(
     return LabelMap(region.astype(np.uint8), volume.spacing_mm, volume.origin_mm, volume.direction)
 
 
-def fill_holes_and_cut_leaks(region: np.ndarray, box: tuple[slice, ...], seeds_kji: np.ndarray, spacing_mm,
-                             params: RegionGrowingParams, report: ProgressCallback, *,
-                             brighter: np.ndarray | None = None) -> None:
+def fill_holes_and_cut_leaks(region: np.ndarray, box: tuple[slice, ...], seeds_kji: np.ndarray, volume: Volume,
+                             upper: float, params: RegionGrowingParams, report: ProgressCallback) -> None:
     """Fill enclosed holes (in ``box``, and on the volume's faces), then apply the leak guard; in place.
 
-    ``brighter``: voxels above the window, which the guard counts as lumen next to the region.
+    ``upper``: the window's upper bound (HU); brighter voxels next to the region count as lumen for the guard.
     """
     if params.fill_holes:
         region[box] = fill_holes(region[box])
         _fill_holes_on_faces(region)
         report(0.85, "holes filled")
-    cut = cut_leaks(region, seeds_kji, spacing_mm, params.leak_guard_mm, brighter=brighter)
+    cut = cut_leaks(region, seeds_kji, volume.spacing_mm, params.leak_guard_mm, values=volume.array, upper=upper)
     if cut.parts:
-        volume_mm3 = cut.voxels * float(np.prod(spacing_mm))
+        volume_mm3 = cut.voxels * volume.voxel_volume_mm3
         report(0.95, f"leak guard: cut {cut.parts} touching structure(s) off the vessel ({volume_mm3:.0f} mm³)")
 
 
