@@ -19,41 +19,57 @@ Procedure (:func:`place_filter`):
    with its glued predictor and halving cutbacks). The hub (the rigid part holding the apex) is held
    by the delivery system: its axial translation and its spin about the axis are fixed, its lateral
    translations and tilting rotations are held by stiff springs (:class:`ApexHolder`) that are
-   released in step 5. The prestrain (largest |fibre strain| in the sheath) is recorded.
+   released in step 6. The prestrain (largest |fibre strain| in the sheath) is recorded.
 3. **Transfer**: a rigid motion of the crimped state, device +z → site axis and apex → site apex.
    Computationally the vessel is moved instead (x_device = Rᵀ (x − apex)), which is the same
    motion; the device's x axis points along the component of the vessel frame's +x (patient left)
    perpendicular to the site axis (+y if the axis is along x). Every crimped wire must then be inside
    the lumen.
 4. **Release** (reference paper, step 2): the sheath radius grows back in ``release_steps`` equal
-   steps to beyond the free radius; arms and legs stop at the vessel wall through :class:`WallContact`,
-   a frictionless penalty contact of every free wire node with the wall triangles: exact
-   point–triangle distances (candidates from a k-d tree over the triangle centroids), signed by the
-   interpolated vertex normal (positive inside the lumen). A node whose wire surface crosses the wall,
-   penetration p = a − d > 0 (d the signed distance of its centreline, a the section's half size),
-   gets the force k·p along the inward direction and the tangent k·n nᵀ; k is the sheath's penalty
-   (:func:`~ivccommon.placement.crimp.penalty_stiffness`), so p stays at micrometres.
-5. **Detach**: the holder springs are relaxed geometrically to zero, so the hub finds its own
-   lateral position and tilt (a design that needs the holder to stay stable keeps the weakest spring
-   that converged, with a warning).
-6. **Vein wall** (``params.wall.deformable``): staggered (Dirichlet–Neumann) coupling. The wall is
-   loaded by the equal and opposite contact forces, shared to its vertices by barycentric weights of
-   the contact points; its displacement moves the contact surface; the filter is solved again
-   against the moved wall (the move is driven like the sheath radius, with the contact predictor and
-   cutbacks); repeated until the wall displacement changes by less than ``WALL_RELATIVE_TOLERANCE``
-   of its largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (Aitken relaxation of the wall update).
-   The shell covers the wall triangles within ``WALL_MARGIN_MM`` of the contact points (a
-   neighbourhood of the device: the effect of point loads decays within a few radii), its cut edges
-   clamped; a wall that does not converge raises :class:`PlacementError`.
+   steps to beyond the free radius (once no wire touches it, it opens at once); arms and legs stop
+   at the vessel wall through :class:`WallContact`, a frictionless penalty contact of every free
+   wire node with the *smoothed* wall: the signed distance f (positive inside the lumen) is an
+   implicit moving-least-squares surface through the wall vertices (:class:`SmoothWall`, C²; the
+   exact point–triangle distance has gradient jumps at the edges, in which a pressed wire settles
+   and Newton's method cycles), blended into the exact distance (:class:`WallSurface`) away from the
+   wall. Penetration p = a − f (a the section's half size); force k·p along ∇f, tangent
+   k (∇f ∇fᵀ − p ∇²f); k is the sheath's penalty (:func:`~ivccommon.placement.crimp.penalty_stiffness`),
+   so p stays at micrometres. Newton steps that raise the residual tenfold are backtracked (a line
+   search: a soft wire that leaves a stiff contact overshoots).
+5. **Vein wall** (``params.wall.deformable``; the hub still held): see :class:`_WallCoupling`. The
+   wall is a linear elastic shell (:class:`~ivccommon.placement.wall.VesselWall`) on the wall
+   triangles within ``WALL_MARGIN_MM`` of the contact points (cut edges clamped), loaded by the
+   equal and opposite contact forces, each spread over the wall within ``CONTACT_PATCH_MM`` of its
+   contact point (a node stands for a length of wire; a point load dents the shell at the mesh scale).
+   Coupling: first *monolithic and linearised* — the wall's normal flexibility between the contact
+   points enters the contact law, so the filter and the yielding wall are solved together in Newton's
+   method, on the tangent planes at the contact points; then *staggered*: the wall is solved under the
+   contact forces, the contact surface moves to the new wall shape and the filter is solved again
+   (the flexibility still in the law as the Jacobian of the coupling, the shape update relaxed by
+   Aitken's factor), until the wall displacement changes by less than ``WALL_RELATIVE_TOLERANCE`` of
+   its largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices);
+   :class:`PlacementError` after ``WALL_MAX_ITERATIONS``.
+6. **Detach**: the holder springs are relaxed geometrically to zero (then the wall iteration once
+   more), so the hub finds its own lateral position and tilt; a design that needs the holder to stay
+   stable keeps the weakest spring that converged, with a warning (frictionless contact leaves the
+   tilt of a released filter nearly neutral).
 7. **Outputs** (:class:`~ivccommon.schemas.PlacementResult` with the deployed filter surface, the
-   deformed vessel and the wire positions in :class:`Placement`).
+   deformed vessel and the wire positions in :class:`Placement`): per member the contact force (sum
+   of its nodes' |λ|, N; a junction node counts for the member listed first) and length (tributary
+   lengths of the pressing nodes), hook-tip gaps (negative: penetration), strain at rest and in the
+   sheath, the tilt of the deployed axis (apex → centroid of the leg tips) against the centerline,
+   the leg force spread (``asymmetry``), the largest wall displacement.
 
 Assumptions and limits: quasi-static, isothermal; frictionless contact (no hook anchoring: hooks and
-leg tips are kept on the lumen side of the wall within a penalty penetration; the penetration
-reported is that of the wire surface into the wall); node-to-surface contact (wire nodes only, the
-wire between nodes is not checked); no wire–wire contact; rigid sheath coaxial with the device;
-linear elastic small-displacement wall, no blood pressure or surrounding tissue; the hub's axial
-position and spin are held throughout (frictionless contact cannot hold them).
+leg tips are kept on the lumen side of the wall within a penalty penetration); node-to-surface
+contact (wire nodes only, the wire between nodes is not checked); no wire–wire contact; rigid sheath
+coaxial with the device, opening radially along the whole device (not withdrawn axially); linear
+elastic small-displacement wall (its displacements under a filter reach millimetres: a warning
+beyond ``LARGE_WALL_FRACTION`` of the vessel radius), no blood pressure or surrounding tissue; the
+hub's axial position and spin are held throughout (frictionless contact cannot hold them). The
+penetration is reported against the smoothed wall the contact acts on (``max_wall_penetration_mm``)
+and against the wall's triangles (``max_mesh_penetration_mm``: the facets of a sharply dented wall
+cut the wire by their sagitta).
 """
 
 from __future__ import annotations
@@ -101,13 +117,14 @@ ASYMMETRY_WARNING = 0.10  # (max − min) / mean leg force above this: the resul
 WALL_RELATIVE_TOLERANCE = 0.01
 WALL_ABSOLUTE_TOLERANCE_MM = 0.005
 WALL_MAX_ITERATIONS = 30
-FIRST_RELAXATION = 0.5  # under-relaxation of the first wall update (then quasi-Newton)
 FLEXIBILITY_UPDATE_MM = 2.0  # the flexibility is computed again where contact points slid farther than this
 WALL_MARGIN_MM = 12.0
-CONTACT_PATCH_MM = 1.5  # a node's contact force is spread over the wall within this radius of its point
+LARGE_WALL_FRACTION = 0.2  # wall displacements beyond this share of the vessel radius are flagged
+CONTACT_PATCH_MM = 3.0  # a node's contact force is spread over the wall within this radius of its point
 COUPLING_GAP_MM = 6.0  # wire nodes this close to the wall are coupled through the wall's flexibility
 HOLDER_FACTOR = 10.0  # holder spring (N/mm) = this × the contact penalty; rotational × the device length²
 LINE_SEARCH_TRIGGER = 10.0  # Newton steps raising the residual tenfold are backtracked (wires leaving a contact)
+DETACH_CUTBACKS = 3  # a hold that cannot be relaxed further after this many halvings stays (warned)
 HOLDER_DECADES = 8.0  # the holder is relaxed over this many decades, then to zero
 _CANDIDATES = 8  # nearest triangle centroids examined per contact node
 _NEAR_MM = 2.0  # exact distances within this of the wall (plus a triangle's circumradius)
@@ -172,11 +189,6 @@ class WallSurface:
         self.tree = cKDTree(centroids)
         self.coarse_tree = cKDTree(centroids[self._coarse])
         self.max_radius = float(np.max(np.linalg.norm(tri - centroids[:, None, :], axis=2)))
-
-    def normal_at(self, query: WallQuery) -> np.ndarray:
-        """Outward unit pseudo-normals (p, 3) at the closest points of a :meth:`query`."""
-        normals = np.einsum("pv,pvk->pk", query.barycentric, self.vertex_normals[self.faces[query.face]])
-        return normals / np.linalg.norm(normals, axis=1, keepdims=True)
 
     def query(self, points: np.ndarray) -> WallQuery:
         """Signed distance, closest point, outward direction, triangle and barycentric weights of ``points`` (p, 3)."""
@@ -336,6 +348,9 @@ class WallContact:
     M = (I/k + s C_AA)⁻¹. The filter thus sees the wall's compliance inside Newton's method (strong
     coupling: the soft vein yields as much as the wires bend); at λ = λ_ref the law is the plain
     contact with the wall's current shape, so C only steers the iteration, not its fixed point.
+    With ``plane_weight`` w > 0 the coupled nodes' f is blended with the distance to given tangent
+    planes (points, outward normals): f = w nⱼ·(cⱼ − x) + (1 − w) f — the linearised contact of the
+    first, monolithic stage, where the wires go on through the unyielded wall.
 
     :meth:`set_state` with the converged positions arms the same predictor as
     :class:`~ivccommon.placement.crimp.SheathContact`: in the next evaluation the nodes then in
@@ -1020,7 +1035,7 @@ def place_filter(
         report("detach", 0.5 * value, f"hold {holder.scale:.2g}")
 
     try:
-        deployed = drive_parameter(solver, hold, 0.0, 1.0, max_cutbacks=6, failure=detach_failure,
+        deployed = drive_parameter(solver, hold, 0.0, 1.0, max_cutbacks=DETACH_CUTBACKS, failure=detach_failure,
                                    on_converged=detach_step, stats=sheathed.stats, error=PlacementError)
     except PlacementError:
         deployed = _current(solver)
@@ -1057,20 +1072,26 @@ def place_filter(
 
 
 class _WallCoupling:
-    """Filter–wall coupling (module doc, step 6).
+    """Filter–wall coupling (module doc, step 5).
 
     The shell covers the wall within ``WALL_MARGIN_MM`` of the contact points of the wire nodes
     closer than ``COUPLING_GAP_MM`` to the wall at the rigid-wall release (the candidates).
-    :meth:`start` couples them through their normal flexibility C (one unit normal load per contact
-    point) in the contact law of :class:`WallContact` and scales it in from 0 (the rigid wall) to 1:
-    filter and wall solved together, the wall's yield linearised about its undeformed shape.
-    :meth:`iterate`, staggered: the wall is loaded by the equal and opposite contact forces at their
-    current points (barycentric shares of the wall triangle they touch) and solved (its displacement
-    field, the deformed vessel); unless it changed by less than ``WALL_RELATIVE_TOLERANCE`` of its
-    largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` since the last solve, the contact surface moves
-    to the new shape and the reference forces to the current ones (driven like the sheath radius,
-    with the predictor and cutbacks), nodes that started pressing outside the coupled set joining
-    (C computed again). At the fixed point the filter rests on the wall shape its own forces make.
+
+    :meth:`start`, monolithic and linearised: the candidates' normal flexibility C (one unit normal
+    load per contact point, :meth:`~ivccommon.placement.wall.VesselWall.compliance_matrix`) enters
+    the contact law of :class:`WallContact` on the tangent planes of the rigid law at the nodes, and
+    is scaled in from 0 (the rigid wall) to 1: filter and yielding wall solved together in Newton's
+    method. Then the wall is solved under the contact forces (each spread over ``CONTACT_PATCH_MM``)
+    and the contact surface blended from the planes to that wall shape (reference forces: these).
+
+    :meth:`iterate`, staggered: the wall is solved under the equal and opposite contact forces at their
+    current points; unless its displacement changed by less than ``WALL_RELATIVE_TOLERANCE`` of its
+    largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices) since the shape the
+    filter rests on, the contact surface moves towards the new shape by Aitken's relaxation factor,
+    the reference forces with it (driven like the sheath radius, with the predictor and cutbacks); C
+    stays in the law as the coupling's Jacobian, computed again when nodes start pressing outside the
+    coupled set (they join) or the contact points slid farther than ``FLEXIBILITY_UPDATE_MM``. At the
+    fixed point the filter rests on the wall shape its own forces make; C only speeds the iteration.
     """
 
     def __init__(self, check: SiteCheck, contact: WallContact, sheathed: SheathedDevice, params: PlacementParams,
@@ -1190,9 +1211,7 @@ class _WallCoupling:
                 stage: str) -> SolverResult:
         """Wall solves and filter solves until the wall displacement changes by less than the tolerance."""
         contact, base = self.contact, self.check.vertices
-        history_r: list[np.ndarray] = []  # quasi-Newton memory: residuals, responses, forces of the past iterations
-        history_x: list[np.ndarray] = []
-        history_f: list[np.ndarray] = []
+        omega, residual_old = 1.0, None
         for iteration in range(1, WALL_MAX_ITERATIONS + 1):
             forces, q, _, lam = contact.forces(deployed.positions)
             pressing = lam > 0.0
@@ -1200,6 +1219,8 @@ class _WallCoupling:
             u_new = self._response(forces, q, lam)
             self.change = float(np.linalg.norm(u_new - self.u, axis=1).max())
             self.size = float(np.linalg.norm(u_new, axis=1).max())
+            change_rms = float(np.sqrt(np.mean(np.sum((u_new - self.u) ** 2, axis=1))))
+            size_rms = float(np.sqrt(np.mean(np.sum(u_new**2, axis=1))))
             coupled = contact.coupled
             joining = np.flatnonzero(pressing & ~np.isin(np.arange(len(lam)), coupled))
             slid = np.linalg.norm(self._reference_points(q, coupled) - self.flexibility_points, axis=1)
@@ -1209,6 +1230,8 @@ class _WallCoupling:
                 "iteration": iteration,
                 "max_wall_displacement_mm": round(self.size, 6),
                 "change_mm": round(self.change, 6),
+                "change_rms_mm": round(change_rms, 6),
+                "rms_wall_displacement_mm": round(size_rms, 6),
                 "contact_force_n": round(float(magnitude.sum()), 6),
                 "contact_nodes": int(np.count_nonzero(pressing)),
                 "joined": int(len(joining)),
@@ -1218,29 +1241,20 @@ class _WallCoupling:
             report(phase, min(iteration / WALL_MAX_ITERATIONS, 1.0),
                    f"{stage} {iteration}, change {self.change:.4f} mm")
             if self.change <= max(WALL_RELATIVE_TOLERANCE * self.size, WALL_ABSOLUTE_TOLERANCE_MM):
-                self.u = u_new
-                return deployed
-            # the next wall shape and reference forces: interface quasi-Newton, least squares (IQN-ILS, Degroote et
-            # al. 2009) over the past residuals r = H(x) − x of the wall displacement x; the reference forces follow
-            # with the same coefficients (the wall is linear in them); a first step is under-relaxed
-            residual, response, force = (u_new - self.u).ravel(), u_new.ravel(), lam[coupled].copy()
+                return deployed  # the wall shape the filter rests on (its own forces' response within the tolerance)
+            # Aitken's relaxation of the wall update (the plain fixed point oscillates: the soft wall overshoots);
+            # the reference forces follow with the same factor (the wall is linear in them)
+            residual = (u_new - self.u).ravel()
+            if residual_old is not None:
+                delta = residual - residual_old
+                if float(delta @ delta) > 0.0:
+                    omega = float(np.clip(-omega * float(residual_old @ delta) / float(delta @ delta), 0.1, 1.0))
+            residual_old = residual
+            entry["relaxation"] = round(omega, 4)
             reference_old = contact.reference
-            if history_r and len(history_f[-1]) == len(force):
-                v = np.stack([residual - r for r in history_r], axis=1)
-                w = np.stack([response - x for x in history_x], axis=1)
-                wf = np.stack([force - f for f in history_f], axis=1)
-                c = np.linalg.lstsq(v, -residual, rcond=1e-10)[0]
-                target, reference_new = response + w @ c, force + wf @ c
-                entry["quasi_newton_columns"] = len(history_r)
-            else:
-                history_r, history_x, history_f = [], [], []
-                target = self.u.ravel() + FIRST_RELAXATION * residual
-                reference_new = reference_old + FIRST_RELAXATION * (force - reference_old)
-            history_r.append(residual)
-            history_x.append(response)
-            history_f.append(force)
+            reference_new = reference_old + omega * (lam[coupled] - reference_old)
             u_old = self.u
-            u_new = target.reshape(u_old.shape)
+            u_new = self.u + omega * (u_new - self.u)
             self.u = u_new
             compliance_old = contact.compliance
             compliance_new = compliance_old
@@ -1255,7 +1269,6 @@ class _WallCoupling:
                 reference_new = np.concatenate([reference_new, lam[joining]])
                 contact.couple(everyone, compliance_old, reference_old)
                 entry["flexibility_updated"] = True
-                history_r, history_x, history_f = [], [], []  # the interface changed: start the memory again
 
             def step(alpha: float, positions: np.ndarray | None, u0=u_old, u1=u_new, r0=reference_old,
                      r1=reference_new, c0=compliance_old, c1=compliance_new) -> None:
@@ -1382,7 +1395,7 @@ def _outputs(
     if max_pen > PENETRATION_TOLERANCE_MM:
         warnings.append(
             f"a wire crosses the vessel wall by {max_pen:.3f} mm, more than the {PENETRATION_TOLERANCE_MM:g} mm "
-            "tolerance (raise penalty_factor)"
+            "tolerance" + ("" if params.wall.deformable else " (raise penalty_factor)")
         )
     if len(legs) and legs_touching < len(legs):
         missing = [name for name in legs if not next(m for m in members if m.name == name).in_contact]
@@ -1397,6 +1410,13 @@ def _outputs(
         warnings.append(
             f"the legs press on the wall unevenly: contact forces {1000 * leg_forces.min():.1f}–"
             f"{1000 * leg_forces.max():.1f} mN (asymmetry {asymmetry:.2f}); the vessel is not round at the landing zone"
+        )
+    largest = float(np.linalg.norm(displacement, axis=1).max(initial=0.0))
+    radius = 0.25 * (check.major_mm + check.minor_mm) if np.isfinite(check.major_mm) else 0.5 * check.narrowest_mm
+    if radius > 0 and largest > LARGE_WALL_FRACTION * radius:
+        warnings.append(
+            f"the vein wall moves by up to {largest:.1f} mm ({100 * largest / radius:.0f} % of the vessel radius): "
+            "beyond the small displacements of the linear wall model, read its deformation as a trend"
         )
     if figures.prestrain > PRESTRAIN_LIMIT and not any("prestrain" in w for w in warnings):
         warnings.append(f"prestrain {100 * figures.prestrain:.2f} % exceeds ~{100 * PRESTRAIN_LIMIT:g} %")

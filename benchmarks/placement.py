@@ -1,0 +1,134 @@
+"""Time of the whole virtual placement of `g2x-like` (crimp, release, contact, elastic wall), by phase.
+
+    .venv/bin/python benchmarks/placement.py [--repeats 1] [--anatomy idealized]
+
+Two cases, each :func:`ivccommon.placement.deploy.place_filter` with default settings (3 mm sheath,
+nitinol at 37 °C, linear elastic wall E = 0.26 MPa, ν = 0.45, t = 0.5 mm):
+
+- a straight capped 24 mm tube (120 mm long, 0.8 mm triangles), the apex on its axis;
+- the idealized phantom: ``make_phantom(anatomy)`` → :func:`ivccommon.pipeline.build_surface` of the
+  truth label (default surface parameters) → :func:`ivccommon.surface.centerline.compute_centerline`
+  of the truth → :func:`ivccommon.placement.site.placement_site` (apex 2 mm below the lowest renal
+  vein). The phantom's surface and centerline are made once, outside the timing.
+
+Reports the median wall time of ``--repeats`` runs, the per-phase times of the last run, the Newton
+iterations, wall iterations and the main figures (tilt, penetration, leg forces, wall displacement).
+Goal: below 60 s per placement on the 2-core reference machine. Results go to
+benchmarks/results/placement.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # dense work is small; threads only contend on 2 cores
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np  # noqa: E402
+from _common import median_seconds, save  # noqa: E402
+
+from ivccommon.devices import catalog_design  # noqa: E402
+from ivccommon.imaging.phantom import make_phantom  # noqa: E402
+from ivccommon.pipeline import build_surface  # noqa: E402
+from ivccommon.placement.deploy import place_filter  # noqa: E402
+from ivccommon.placement.site import PlacementSite, placement_site  # noqa: E402
+from ivccommon.schemas import PlacementParams, SurfaceParams  # noqa: E402
+from ivccommon.surface.centerline import compute_centerline  # noqa: E402
+from ivccommon.surface.mesh import SurfaceMesh  # noqa: E402
+
+GOAL_SECONDS = 60.0
+
+
+def capped_tube(radius_mm: float, length_mm: float = 120.0, edge_mm: float = 0.8, z0_mm: float = -30.0) -> SurfaceMesh:
+    """A straight round tube along +z with fan caps (patches wall, inlet, outlet), rings of a multiple of 12."""
+    n = int(np.ceil(2 * np.pi * radius_mm / edge_mm / 12)) * 12
+    m = int(np.ceil(length_mm / (edge_mm * np.sqrt(3) / 2)))
+    z = z0_mm + np.linspace(0.0, length_mm, m + 1)
+    rings = [np.column_stack([radius_mm * np.cos(t), radius_mm * np.sin(t), np.full(n, zk)])
+             for k, zk in enumerate(z) for t in [2 * np.pi * (np.arange(n) + 0.5 * (k % 2)) / n]]
+    vertices = np.concatenate(rings + [np.array([[0.0, 0.0, z[0]], [0.0, 0.0, z[-1]]])])
+    j = np.arange(n)
+    faces = []
+    for k in range(m):
+        a0, a1 = k * n + j, k * n + (j + 1) % n
+        b0, b1 = a0 + n, a1 + n
+        faces += ([np.stack([a0, a1, b0], 1), np.stack([a1, b1, b0], 1)] if k % 2 == 0
+                  else [np.stack([a0, b1, b0], 1), np.stack([a0, a1, b1], 1)])
+    wall = np.concatenate(faces)
+    inlet = np.stack([np.full(n, (m + 1) * n), (j + 1) % n, j], 1)
+    outlet = np.stack([np.full(n, (m + 1) * n + 1), m * n + j, m * n + (j + 1) % n], 1)
+    patch = np.concatenate([np.zeros(len(wall)), np.ones(n), np.full(n, 2)]).astype(np.int32)
+    return SurfaceMesh(vertices, np.concatenate([wall, inlet, outlet]), patch, ("wall", "inlet", "outlet"))
+
+
+def phantom_case(anatomy: str) -> tuple[SurfaceMesh, PlacementSite, dict]:
+    """The phantom's flow-ready surface and the default site on its truth centerline (and how long they took)."""
+    start = time.perf_counter()
+    phantom = make_phantom(anatomy)
+    made = time.perf_counter()
+    surface = build_surface(phantom.truth, SurfaceParams()).surface
+    built = time.perf_counter()
+    centerline = compute_centerline(phantom.truth)
+    site = placement_site(centerline, PlacementParams())
+    done = time.perf_counter()
+    return surface, site, {"phantom_s": round(made - start, 3), "surface_s": round(built - made, 3),
+                           "centerline_and_site_s": round(done - built, 3), "triangles": int(len(surface.faces))}
+
+
+def summary(result) -> dict:
+    legs = [m for m in result.members if m.kind == "leg"]
+    return {
+        "tilt_deg": result.tilt_deg,
+        "max_wall_penetration_mm": result.max_wall_penetration_mm,
+        "max_mesh_penetration_mm": result.max_mesh_penetration_mm,
+        "prestrain_max": result.prestrain_max,
+        "strain_max": result.strain_max,
+        "legs_in_contact": f"{result.legs_in_contact}/{len(legs)}",
+        "leg_force_min_n": result.leg_force_min_n,
+        "leg_force_max_n": result.leg_force_max_n,
+        "asymmetry": result.asymmetry,
+        "max_wall_displacement_mm": result.max_wall_displacement_mm,
+        "wall_iterations": result.wall_iterations,
+        "wall_vertices": result.wall_vertices,
+        "newton_iterations": result.newton_iterations,
+        "cutbacks": result.cutbacks,
+        "vessel_major_diameter_mm": result.vessel_major_diameter_mm,
+        "vessel_minor_diameter_mm": result.vessel_minor_diameter_mm,
+        "warnings": result.warnings,
+        "phases_s": result.timings,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--anatomy", default="idealized")
+    args = parser.parse_args()
+    design = catalog_design("g2x-like")
+    params = PlacementParams()
+    cases = {}
+
+    tube = capped_tube(12.0)
+    site = PlacementSite(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]))
+    seconds, placement = median_seconds(lambda: place_filter(tube, design, site, params), repeats=args.repeats)
+    cases["tube_24mm"] = {"seconds": round(seconds, 3), "within_goal": seconds < GOAL_SECONDS,
+                          "triangles": int(len(tube.faces)), **summary(placement.result)}
+    print("tube_24mm", cases["tube_24mm"], flush=True)
+
+    surface, site, preparation = phantom_case(args.anatomy)
+    seconds, placement = median_seconds(lambda: place_filter(surface, design, site, params), repeats=args.repeats)
+    cases[f"phantom_{args.anatomy}"] = {"seconds": round(seconds, 3), "within_goal": seconds < GOAL_SECONDS,
+                                        "preparation": preparation, "apex_mm": placement.result.apex_mm,
+                                        **summary(placement.result)}
+    print(f"phantom_{args.anatomy}", cases[f"phantom_{args.anatomy}"], flush=True)
+
+    payload = {"design": design.name, "repeats": args.repeats, "goal_seconds": GOAL_SECONDS,
+               "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "cases": cases}
+    print(f"written {save('placement', payload)}")
+
+
+if __name__ == "__main__":
+    main()

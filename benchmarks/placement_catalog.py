@@ -1,0 +1,121 @@
+"""Every catalog design placed in every phantom anatomy with default settings (no manual tuning).
+
+    .venv/bin/python benchmarks/placement_catalog.py [--designs g2x-like,...] [--anatomies idealized,...]
+                                                     [--rigid]
+
+For each anatomy of :data:`ivccommon.imaging.phantom.ALL_ANATOMIES`: ``make_phantom(anatomy)`` →
+:func:`ivccommon.pipeline.build_surface` of the truth label → ``compute_centerline(truth)`` →
+:func:`ivccommon.placement.site.placement_site` with default :class:`PlacementParams` (apex 2 mm below
+the lowest renal vein, 3 mm sheath, elastic wall; ``--rigid`` for a rigid wall). Each design is crimped
+once (:func:`~ivccommon.placement.deploy.crimp_for_placement`) and placed in every anatomy
+(:func:`~ivccommon.placement.deploy.place_filter`). Per case: success or the error (type and message),
+tilt, penetration, min/max leg force, wall displacement, warnings and the time. Results go to
+benchmarks/results/placement_catalog.json, rewritten after every case (a long run can be read while
+it goes on).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # dense work is small; threads only contend on 2 cores
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import save  # noqa: E402
+
+from ivccommon.devices import catalog_design, catalog_names  # noqa: E402
+from ivccommon.imaging.phantom import ALL_ANATOMIES, make_phantom  # noqa: E402
+from ivccommon.pipeline import build_surface  # noqa: E402
+from ivccommon.placement.deploy import crimp_for_placement, place_filter  # noqa: E402
+from ivccommon.placement.site import placement_site  # noqa: E402
+from ivccommon.schemas import PlacementParams, SurfaceParams, VesselWallParams  # noqa: E402
+from ivccommon.surface.centerline import compute_centerline  # noqa: E402
+
+
+def vessel_case(anatomy: str, params: PlacementParams):
+    """The phantom's surface and default site, or the error that prevented them."""
+    phantom = make_phantom(anatomy)
+    surface = build_surface(phantom.truth, SurfaceParams()).surface
+    site = placement_site(compute_centerline(phantom.truth), params)
+    return surface, site
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--designs", default=",".join(catalog_names()))
+    parser.add_argument("--anatomies", default=",".join(ALL_ANATOMIES))
+    parser.add_argument("--rigid", action="store_true", help="a rigid vessel wall instead of the elastic one")
+    args = parser.parse_args()
+    params = PlacementParams(wall=VesselWallParams(deformable=not args.rigid))
+    designs = [d for d in args.designs.split(",") if d]
+    anatomies = [a for a in args.anatomies.split(",") if a]
+    payload: dict = {"params": params.model_dump(mode="json"), "designs": designs, "anatomies": anatomies,
+                     "vessels": {}, "crimps": {}, "cases": []}
+
+    vessels = {}
+    for anatomy in anatomies:
+        start = time.perf_counter()
+        try:
+            vessels[anatomy] = vessel_case(anatomy, params)
+            payload["vessels"][anatomy] = {"ok": True, "seconds": round(time.perf_counter() - start, 2),
+                                           "triangles": int(len(vessels[anatomy][0].faces)),
+                                           "site_warnings": vessels[anatomy][1].warnings}
+        except Exception as error:  # the surface or the site: reported, the anatomy skipped
+            payload["vessels"][anatomy] = {"ok": False, "error": f"{type(error).__name__}: {error}"}
+        print(anatomy, payload["vessels"][anatomy], flush=True)
+
+    for name in designs:
+        design = catalog_design(name)
+        start = time.perf_counter()
+        try:
+            crimped = crimp_for_placement(design, params)
+            payload["crimps"][name] = {"ok": True, "seconds": round(time.perf_counter() - start, 2),
+                                       "prestrain": round(crimped.figures.prestrain, 6)}
+        except Exception as error:
+            crimped = None
+            payload["crimps"][name] = {"ok": False, "error": f"{type(error).__name__}: {error}"}
+        print(name, payload["crimps"][name], flush=True)
+        for anatomy in anatomies:
+            case: dict = {"design": name, "anatomy": anatomy}
+            if anatomy not in vessels or crimped is None:
+                case.update(ok=False, error="no vessel" if anatomy not in vessels else "no crimp")
+            else:
+                surface, site = vessels[anatomy]
+                start = time.perf_counter()
+                try:
+                    result = place_filter(surface, design, site, params, crimped=crimped).result
+                    case.update(
+                        ok=True,
+                        seconds=round(time.perf_counter() - start, 2),
+                        tilt_deg=result.tilt_deg,
+                        max_wall_penetration_mm=result.max_wall_penetration_mm,
+                        max_mesh_penetration_mm=result.max_mesh_penetration_mm,
+                        legs_in_contact=f"{result.legs_in_contact}/{result.legs}",
+                        leg_force_min_n=result.leg_force_min_n,
+                        leg_force_max_n=result.leg_force_max_n,
+                        asymmetry=result.asymmetry,
+                        max_wall_displacement_mm=result.max_wall_displacement_mm,
+                        wall_iterations=result.wall_iterations,
+                        prestrain_max=result.prestrain_max,
+                        strain_max=result.strain_max,
+                        apex_holder_scale=result.apex_holder_scale,
+                        warnings=result.warnings,
+                        phases_s=result.timings,
+                    )
+                except Exception as error:
+                    case.update(ok=False, seconds=round(time.perf_counter() - start, 2),
+                                error=f"{type(error).__name__}: {error}",
+                                where=traceback.format_exc(limit=-2).splitlines()[-3:])
+            payload["cases"].append(case)
+            print({k: v for k, v in case.items() if k not in ("warnings", "phases_s", "where")}, flush=True)
+            payload["succeeded"] = sum(1 for c in payload["cases"] if c.get("ok"))
+            save("placement_catalog", payload)
+    print(f"written {save('placement_catalog', payload)}")
+
+
+if __name__ == "__main__":
+    main()
