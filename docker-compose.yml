@@ -7,7 +7,7 @@ x-ivc-env: &ivc-env
   IVC_BROKER_URL: redis://redis:6379/0
   IVC_API_TOKENS: ${IVC_API_TOKENS:?set IVC_API_TOKENS to tenant:token pairs}
   IVC_MAX_UPLOAD_BYTES: ${IVC_MAX_UPLOAD_BYTES:-4294967296}
-  IVC_STAGE_TIME_LIMITS_S: '{"segment": 1800, "centerline": 1800, "surface": 1800}'
+  IVC_STAGE_TIME_LIMITS_S: '{"segment": 1800, "centerline": 1800, "surface": 1800, "place": 1800}'
   IVC_QUEUE: ivc
 
 services:
