@@ -38,30 +38,9 @@ from ivccommon.placement.site import PlacementSite, placement_site  # noqa: E402
 from ivccommon.schemas import PlacementParams, SurfaceParams  # noqa: E402
 from ivccommon.surface.centerline import compute_centerline  # noqa: E402
 from ivccommon.surface.mesh import SurfaceMesh  # noqa: E402
+from ivccommon.surface.primitives import capped_tube  # noqa: E402
 
 GOAL_SECONDS = 60.0
-
-
-def capped_tube(radius_mm: float, length_mm: float = 120.0, edge_mm: float = 0.8, z0_mm: float = -30.0) -> SurfaceMesh:
-    """A straight round tube along +z with fan caps (patches wall, inlet, outlet), rings of a multiple of 12."""
-    n = int(np.ceil(2 * np.pi * radius_mm / edge_mm / 12)) * 12
-    m = int(np.ceil(length_mm / (edge_mm * np.sqrt(3) / 2)))
-    z = z0_mm + np.linspace(0.0, length_mm, m + 1)
-    rings = [np.column_stack([radius_mm * np.cos(t), radius_mm * np.sin(t), np.full(n, zk)])
-             for k, zk in enumerate(z) for t in [2 * np.pi * (np.arange(n) + 0.5 * (k % 2)) / n]]
-    vertices = np.concatenate(rings + [np.array([[0.0, 0.0, z[0]], [0.0, 0.0, z[-1]]])])
-    j = np.arange(n)
-    faces = []
-    for k in range(m):
-        a0, a1 = k * n + j, k * n + (j + 1) % n
-        b0, b1 = a0 + n, a1 + n
-        faces += ([np.stack([a0, a1, b0], 1), np.stack([a1, b1, b0], 1)] if k % 2 == 0
-                  else [np.stack([a0, b1, b0], 1), np.stack([a0, a1, b1], 1)])
-    wall = np.concatenate(faces)
-    inlet = np.stack([np.full(n, (m + 1) * n), (j + 1) % n, j], 1)
-    outlet = np.stack([np.full(n, (m + 1) * n + 1), m * n + j, m * n + (j + 1) % n], 1)
-    patch = np.concatenate([np.zeros(len(wall)), np.ones(n), np.full(n, 2)]).astype(np.int32)
-    return SurfaceMesh(vertices, np.concatenate([wall, inlet, outlet]), patch, ("wall", "inlet", "outlet"))
 
 
 def phantom_case(anatomy: str) -> tuple[SurfaceMesh, PlacementSite, dict]:

@@ -132,7 +132,7 @@ def test_scissors_from_a_control_point_file_and_its_errors(tmp_path, capsys):
 
 def test_place_a_filter_from_the_command_line(tmp_path, capsys):
     from ivccommon.surface.mesh import write_surface
-    from tests.test_placement import capped_tube
+    from ivccommon.surface.primitives import capped_tube
 
     vessel = write_surface(capped_tube(12.0), tmp_path / "tube.vtp")  # a straight 24 mm tube along +z
     out = tmp_path / "placed"

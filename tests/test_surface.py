@@ -6,6 +6,7 @@ from ivccommon.imaging.volume import LabelMap
 from ivccommon.schemas import SmoothingParams
 from ivccommon.surface.extraction import marching_cubes_surface
 from ivccommon.surface.mesh import read_surface, write_surface
+from ivccommon.surface.primitives import capped_tube
 from ivccommon.surface.quality import surface_quality
 from ivccommon.surface.smoothing import smooth_surface
 
@@ -109,3 +110,16 @@ def test_vtp_keeps_named_patches_as_an_integer_cell_array(tmp_path):
     back = read_surface(path)
     assert back.patch_names == ("wall", "outlet_suprarenal")
     assert np.array_equal(back.face_patch, patch)
+
+
+@pytest.mark.parametrize("a_mm, b_mm", [(12.0, None), (13.0, 8.0)])
+def test_a_capped_tube_is_closed_outward_with_the_ellipse_volume(a_mm, b_mm):
+    tube = capped_tube(a_mm, b_mm, length_mm=60.0, edge_mm=0.8)
+    quality = surface_quality(tube)
+    exact = np.pi * a_mm * (b_mm or a_mm) * 60.0
+    assert quality.watertight and quality.manifold and quality.self_intersecting_triangles == 0
+    # inscribed polygon rings of ~0.8 mm edges: the volume falls short by ~(π/n)²·⅓ of the ellipse's, well within 1 %
+    assert 0.0 < quality.enclosed_volume_mm3 < exact and abs(quality.enclosed_volume_mm3 / exact - 1) < 0.01
+    assert sorted(tube.patch_names) == ["inlet", "outlet", "wall"]
+    with pytest.raises(InvalidInputError, match="a_mm"):
+        capped_tube(0.0)
