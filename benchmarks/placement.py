@@ -58,6 +58,7 @@ def phantom_case(anatomy: str) -> tuple[SurfaceMesh, PlacementSite, dict]:
 
 
 def summary(result) -> dict:
+    """The figures of a placement result that the placement benchmarks record."""
     legs = [m for m in result.members if m.kind == "leg"]
     return {
         "tilt_deg": result.tilt_deg,
@@ -71,6 +72,7 @@ def summary(result) -> dict:
         "asymmetry": result.asymmetry,
         "max_wall_displacement_mm": result.max_wall_displacement_mm,
         "wall_iterations": result.wall_iterations,
+        "apex_holder_scale": result.apex_holder_scale,
         "wall_vertices": result.wall_vertices,
         "newton_iterations": result.newton_iterations,
         "cutbacks": result.cutbacks,

@@ -26,22 +26,12 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # dense work is small; threads only contend on 2 cores
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import save  # noqa: E402
+from placement import phantom_case, summary  # noqa: E402
 
 from ivccommon.devices import catalog_design, catalog_names  # noqa: E402
-from ivccommon.imaging.phantom import ALL_ANATOMIES, make_phantom  # noqa: E402
-from ivccommon.pipeline import build_surface  # noqa: E402
+from ivccommon.imaging.phantom import ALL_ANATOMIES  # noqa: E402
 from ivccommon.placement.deploy import crimp_for_placement, place_filter  # noqa: E402
-from ivccommon.placement.site import placement_site  # noqa: E402
-from ivccommon.schemas import PlacementParams, SurfaceParams, VesselWallParams  # noqa: E402
-from ivccommon.surface.centerline import compute_centerline  # noqa: E402
-
-
-def vessel_case(anatomy: str, params: PlacementParams):
-    """The phantom's surface and default site, or the error that prevented them."""
-    phantom = make_phantom(anatomy)
-    surface = build_surface(phantom.truth, SurfaceParams()).surface
-    site = placement_site(compute_centerline(phantom.truth), params)
-    return surface, site
+from ivccommon.schemas import PlacementParams, VesselWallParams  # noqa: E402
 
 
 def main() -> None:
@@ -60,7 +50,7 @@ def main() -> None:
     for anatomy in anatomies:
         start = time.perf_counter()
         try:
-            vessels[anatomy] = vessel_case(anatomy, params)
+            vessels[anatomy] = phantom_case(anatomy)[:2]
             payload["vessels"][anatomy] = {"ok": True, "seconds": round(time.perf_counter() - start, 2),
                                            "triangles": int(len(vessels[anatomy][0].faces)),
                                            "site_warnings": vessels[anatomy][1].warnings}
@@ -88,24 +78,7 @@ def main() -> None:
                 start = time.perf_counter()
                 try:
                     result = place_filter(surface, design, site, params, crimped=crimped).result
-                    case.update(
-                        ok=True,
-                        seconds=round(time.perf_counter() - start, 2),
-                        tilt_deg=result.tilt_deg,
-                        max_wall_penetration_mm=result.max_wall_penetration_mm,
-                        max_mesh_penetration_mm=result.max_mesh_penetration_mm,
-                        legs_in_contact=f"{result.legs_in_contact}/{result.legs}",
-                        leg_force_min_n=result.leg_force_min_n,
-                        leg_force_max_n=result.leg_force_max_n,
-                        asymmetry=result.asymmetry,
-                        max_wall_displacement_mm=result.max_wall_displacement_mm,
-                        wall_iterations=result.wall_iterations,
-                        prestrain_max=result.prestrain_max,
-                        strain_max=result.strain_max,
-                        apex_holder_scale=result.apex_holder_scale,
-                        warnings=result.warnings,
-                        phases_s=result.timings,
-                    )
+                    case.update(ok=True, seconds=round(time.perf_counter() - start, 2), **summary(result))
                 except Exception as error:
                     case.update(ok=False, seconds=round(time.perf_counter() - start, 2),
                                 error=f"{type(error).__name__}: {error}",
