@@ -7,6 +7,7 @@ command -v redis-server >/dev/null || missing+=(redis-server)
 command -v pg_ctlcluster >/dev/null || missing+=(postgresql)
 ldconfig -p | grep -q 'libGL.so.1' || missing+=(libgl1)
 ldconfig -p | grep -q 'libgomp.so.1' || missing+=(libgomp1)
+command -v gmshToFoam >/dev/null || missing+=(openfoam)  # gmshToFoam, checkMesh, simpleFoam
 if [ "${1:-}" = "--benchmark" ]; then  # reference tools the benchmarks compare against
   command -v ccx >/dev/null || missing+=(calculix-ccx)
 fi

@@ -1,0 +1,229 @@
+"""The tetrahedral core inside the prism layers, meshed with Gmsh, and the mixed mesh written by Gmsh.
+
+Gmsh is the engine: its HXT algorithm (parallel Delaunay refinement and optimisation) meshes the
+volume bounded by the layers' top surface, the inner discs of the caps and the filter's surface,
+keeping those triangulations as they are, so the tetrahedra share faces with the prisms. Sizes
+come from a Gmsh size field: ``wire cell`` at the filter, growing linearly by ``size_growth`` per
+mm up to the global ``size_mm``. Gmsh then also holds the prisms and writes the whole mesh as
+MSH 4.1 (mm) and MSH 2.2 (m, for OpenFOAM's ``gmshToFoam``).
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gmsh
+import numpy as np
+
+from ivccommon.errors import IvcError
+from ivccommon.meshing.layers import PrismLayers
+from ivccommon.schemas import MeshParams
+from ivccommon.surface.mesh import SurfaceMesh
+
+TET, PRISM, TRIANGLE, QUAD = 4, 6, 2, 3
+"""Gmsh element type numbers."""
+FLUID = "fluid"
+
+
+class MeshingError(IvcError):
+    """The volume mesher failed on this geometry; the message says where."""
+
+
+@dataclass(eq=False)
+class MixedMesh:
+    """Prisms and tetrahedra on shared nodes, with the boundary faces of each patch (mm, 0-based ids)."""
+
+    points_mm: np.ndarray
+    prisms: np.ndarray
+    tets: np.ndarray
+    patches: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    """Patch name -> face arrays (triangles (k, 3) and quads (k, 4)), outward."""
+
+
+@contextmanager
+def gmsh_session(threads: int):
+    """An initialised Gmsh with its terminal output off, finalised afterwards."""
+    gmsh.initialize(["-noenv"], readConfigFiles=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", int(os.environ.get("IVC_GMSH_VERBOSE", "0")))
+        gmsh.option.setNumber("General.NumThreads", threads)
+        yield
+    finally:
+        gmsh.finalize()
+
+
+def mesh_core(layers: PrismLayers, surface: SurfaceMesh, params: MeshParams, *, filter_surface: SurfaceMesh | None,
+              wire_cell_mm: float | None, out_dir: Path, threads: int | None = None) -> MixedMesh:
+    """Mesh the core with tetrahedra, join it to the prism layers, write ``mesh.msh`` and ``mesh_foam.msh``.
+
+    Node ids: wall vertex ``i`` at layer level ``k`` is ``k · n + i``; cap and filter nodes and Gmsh's new
+    nodes follow. ``filter_surface`` must lie inside the layers' top surface.
+    """
+    threads = threads or max(1, len(os.sched_getaffinity(0)))
+    n, levels = len(layers.wall_vertices), layers.n_layers
+    top_ids = levels * n + np.arange(n)
+    caps = {name: _cap_disc(layers.points_mm[levels], _loop(edges), params.size_mm)
+            for name, edges in layers.rims.items()}
+    points = [layers.points_mm.reshape(-1, 3)]
+    next_id = len(points[0])
+    cap_faces: dict[str, np.ndarray] = {}
+    for name, (interior, triangles) in caps.items():
+        loop = _loop(layers.rims[name])
+        ids = np.concatenate([top_ids[loop], next_id + np.arange(len(interior))])
+        cap_faces[name] = ids[triangles]
+        points.append(interior)
+        next_id += len(interior)
+    filter_faces = None
+    if filter_surface is not None:
+        filter_faces = next_id + filter_surface.faces
+        points.append(filter_surface.vertices_mm)
+        next_id += len(filter_surface.vertices_mm)
+    known = np.concatenate(points)
+    top_faces = top_ids[layers.wall_faces]
+    with gmsh_session(threads):
+        gmsh.model.add("ivc")
+        entity = iter(range(1, 1000))
+        added = np.zeros(len(known), bool)
+        outer = [_discrete_surface(next(entity), top_faces, known, added)]
+        cap_entities = {name: _discrete_surface(next(entity), faces, known, added)
+                        for name, faces in cap_faces.items()}
+        outer += list(cap_entities.values())
+        loops = [gmsh.model.geo.addSurfaceLoop(outer)]
+        filter_entity = None
+        if filter_faces is not None:
+            filter_entity = _discrete_surface(next(entity), filter_faces, known, added)
+            loops.append(gmsh.model.geo.addSurfaceLoop([filter_entity]))
+        gmsh.model.geo.addVolume(loops, 1)
+        gmsh.model.geo.synchronize()
+        _size_field(params, filter_entity, wire_cell_mm)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT
+        gmsh.option.setNumber("Mesh.Renumber", 0)  # keep our node ids
+        gmsh.option.setNumber("Mesh.MeshSizeMax", params.size_mm)
+        try:
+            gmsh.model.mesh.generate(3)
+        except Exception as exc:  # Gmsh raises plain Exception with its last error
+            raise MeshingError(f"Gmsh could not mesh the core: {exc}") from exc
+        node_tags, coords, _ = gmsh.model.mesh.getNodes()
+        all_points = np.zeros((int(node_tags.max()), 3))
+        all_points[node_tags.astype(np.int64) - 1] = coords.reshape(-1, 3)
+        all_points[:len(known)] = known  # the layer levels below the top are added to Gmsh later
+        _, tet_nodes = gmsh.model.mesh.getElementsByType(TET, 1)
+        tets = tet_nodes.astype(np.int64).reshape(-1, 4) - 1
+        if len(tets) == 0:
+            raise MeshingError("Gmsh made no tetrahedra in the core")
+        prisms = layers.prisms()
+        wall_faces = layers.wall_faces
+        patches: dict[str, list[np.ndarray]] = {"wall": [wall_faces]}
+        for name in layers.rims:
+            patches[name] = [cap_faces[name][:, ::-1] if _faces_inward(cap_faces[name], all_points, layers) else
+                             cap_faces[name], layers.rim_quads(name)]
+        if filter_faces is not None:
+            patches["filter"] = [filter_faces[:, ::-1]]  # filter outward normals point into the fluid
+        _add_layers_and_groups(prisms, patches, all_points, n * levels, entity)
+        gmsh.option.setNumber("Mesh.Binary", 1)
+        gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
+        gmsh.write(str(out_dir / "mesh.msh"))
+        gmsh.option.setNumber("Mesh.Binary", 0)
+        gmsh.option.setNumber("Mesh.MshFileVersion", 2.2)
+        gmsh.option.setNumber("Mesh.ScalingFactor", 1e-3)  # mm -> m, the one conversion for OpenFOAM
+        gmsh.write(str(out_dir / "mesh_foam.msh"))
+    return MixedMesh(all_points, prisms, tets, patches)
+
+
+def _discrete_surface(tag: int, faces: np.ndarray, points: np.ndarray, added: np.ndarray) -> int:
+    """A Gmsh discrete surface holding ``faces`` (0-based ids into ``points``) as its fixed mesh; its nodes
+    not yet in the model (``added`` false) are added to it."""
+    gmsh.model.addDiscreteEntity(2, tag)
+    ids = np.unique(faces)
+    ids = ids[~added[ids]]
+    added[ids] = True
+    gmsh.model.mesh.addNodes(2, tag, (ids + 1).tolist(), points[ids].ravel().tolist())
+    gmsh.model.mesh.addElementsByType(tag, TRIANGLE, [], (faces + 1).ravel().tolist())
+    return tag
+
+
+def _size_field(params: MeshParams, filter_entity: int | None, wire_cell_mm: float | None) -> None:
+    """Cell size: ``wire_cell_mm`` on the filter growing by ``size_growth`` per mm, at most ``size_mm``."""
+    if filter_entity is None or wire_cell_mm is None:
+        return
+    fields = gmsh.model.mesh.field
+    distance = fields.add("Distance")
+    fields.setNumbers(distance, "SurfacesList", [filter_entity])
+    size = fields.add("MathEval")
+    fields.setString(size, "F", f"Min({wire_cell_mm} + {params.size_growth} * F{distance}, {params.size_mm})")
+    fields.setAsBackgroundMesh(size)
+
+
+def _add_layers_and_groups(prisms: np.ndarray, patches: dict[str, list[np.ndarray]], points: np.ndarray,
+                           n_layer_nodes: int, entity) -> None:
+    """Add the prisms (their nodes below the top level) and the boundary patches as Gmsh physical groups."""
+    layer_volume = 2
+    gmsh.model.addDiscreteEntity(3, layer_volume)
+    ids = np.arange(n_layer_nodes)
+    gmsh.model.mesh.addNodes(3, layer_volume, (ids + 1).tolist(), points[ids].ravel().tolist())
+    gmsh.model.mesh.addElementsByType(layer_volume, PRISM, [], (prisms + 1).ravel().tolist())
+    gmsh.model.addPhysicalGroup(3, [1, layer_volume], name=FLUID)
+    for name, face_sets in patches.items():
+        tags = []
+        for faces in face_sets:
+            tag = next(entity)
+            gmsh.model.addDiscreteEntity(2, tag)
+            kind = TRIANGLE if faces.shape[1] == 3 else QUAD
+            gmsh.model.mesh.addElementsByType(tag, kind, [], (faces + 1).ravel().tolist())
+            tags.append(tag)
+        gmsh.model.addPhysicalGroup(2, tags, name=name)
+
+
+def _faces_inward(faces: np.ndarray, points: np.ndarray, layers: PrismLayers) -> bool:
+    """Whether a cap disc's triangles face into the lumen (their normal against the cap rim's outward side)."""
+    tri = points[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]).sum(axis=0)
+    centre = tri.mean(axis=(0, 1))
+    lumen = layers.points_mm[layers.n_layers].mean(axis=0)
+    return float(normal.dot(centre - lumen)) < 0
+
+
+def _loop(edges: np.ndarray) -> np.ndarray:
+    """The vertices of a closed loop of directed edges, in order."""
+    following = {int(a): int(b) for a, b in edges}
+    start = int(edges[0, 0])
+    loop = [start]
+    while following[loop[-1]] != start:
+        loop.append(following[loop[-1]])
+        if len(loop) > len(edges):
+            raise MeshingError("a cap rim is not one closed loop of edges")
+    if len(loop) != len(edges):
+        raise MeshingError("a cap rim is made of more than one loop")
+    return np.array(loop)
+
+
+def _cap_disc(level_points: np.ndarray, loop: np.ndarray, size_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate the flat disc inside a rim loop with Gmsh: interior points (k, 3) and triangles in
+    ids where ``0..len(loop)-1`` are the loop's vertices, in order, and the rest the interior points."""
+    ring = level_points[loop]
+    edge = np.linalg.norm(ring - np.roll(ring, -1, axis=0), axis=1)
+    local = np.minimum(size_mm, 0.5 * (edge + np.roll(edge, 1)))
+    with gmsh_session(1):
+        gmsh.model.add("cap")
+        geo = gmsh.model.geo
+        point_tags = [geo.addPoint(*p, meshSize=float(h)) for p, h in zip(ring, local, strict=True)]
+        lines = [geo.addLine(a, b) for a, b in zip(point_tags, point_tags[1:] + point_tags[:1], strict=True)]
+        surface = geo.addPlaneSurface([geo.addCurveLoop(lines)])
+        geo.synchronize()
+        for line in lines:
+            gmsh.model.mesh.setTransfiniteCurve(line, 2)
+        gmsh.option.setNumber("Mesh.Algorithm", 6)  # Frontal-Delaunay
+        gmsh.model.mesh.generate(2)
+        index = {}
+        for position, tag in enumerate(point_tags):
+            node, _, _ = gmsh.model.mesh.getNodes(0, tag)
+            index[int(node[0])] = position
+        interior_tags, coords, _ = gmsh.model.mesh.getNodes(2, surface)
+        for k, tag in enumerate(interior_tags):
+            index[int(tag)] = len(loop) + k
+        _, triangle_nodes = gmsh.model.mesh.getElementsByType(TRIANGLE, surface)
+        triangles = np.array([index[int(t)] for t in triangle_nodes], dtype=np.int64).reshape(-1, 3)
+    return coords.reshape(-1, 3), triangles

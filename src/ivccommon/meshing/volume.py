@@ -1,0 +1,169 @@
+"""The volume-mesh stage: vessel surface (and deployed filter) -> prism-layered tetrahedral CFD mesh.
+
+Order: check the inputs; remesh the wall to the global size; check, measure and trim the filter;
+grow the prism layers (:mod:`.layers`); mesh the core with Gmsh (:mod:`.core`); write VTU with
+meshio; convert to an OpenFOAM polyMesh with ``gmshToFoam`` (wall and filter patches typed
+``wall``, inlets and outlets ``patch``); run ``checkMesh`` and record its verdict in ``mesh.json``.
+Lengths are mm everywhere except in ``polyMesh``, which is in metres (OpenFOAM's SI units).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import meshio
+import numpy as np
+
+from ivccommon.errors import InvalidInputError
+from ivccommon.meshing.core import MixedMesh, mesh_core
+from ivccommon.meshing.filter_domain import check_filter, remesh_filter, trim_at_wall, wire_diameter_mm
+from ivccommon.meshing.layers import grow_layers
+from ivccommon.openfoam import parse_checkmesh, run_tool, set_patch_types, write_minimal_system
+from ivccommon.schemas import MeshCellCounts, MeshParams, MeshReport, RemeshParams
+from ivccommon.surface.mesh import SurfaceMesh
+from ivccommon.surface.reconstruction import is_closed_manifold
+from ivccommon.surface.remeshing import remesh_isotropic
+
+ProgressCallback = Callable[[float, str], None]
+REMESH_TOLERANCE = 0.25
+"""The wall is remeshed when its mean edge differs from ``size_mm`` by more than this share."""
+WALL_PATCHES = ("wall", "filter")
+
+
+def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | None = None, *,
+                      filter_surface: SurfaceMesh | None = None, threads: int | None = None,
+                      progress: ProgressCallback | None = None) -> MeshReport:
+    """Mesh the lumen of ``surface`` minus ``filter_surface`` into ``out_dir``.
+
+    Writes ``polyMesh/`` (m), ``mesh.vtu`` and ``mesh.msh`` (MSH 4.1, mm), ``mesh.json`` and the
+    OpenFOAM logs ``log.gmshToFoam`` and ``log.checkMesh``. Raises InvalidInputError for an open
+    surface, a surface without inlets and outlets, or a filter that is open, self-intersecting or
+    outside the vessel; MeshingError when Gmsh fails.
+    """
+    params = params or MeshParams()
+    report = progress or (lambda fraction, message: None)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        timings[name] = round(now - clock, 3)
+        clock = now
+
+    report(0.0, "checking the surface")
+    _check_vessel(surface)
+    edges = surface.vertices_mm[surface.faces]
+    mean_edge = float(np.linalg.norm(edges[:, 1] - edges[:, 0], axis=1).mean())
+    if abs(mean_edge / params.size_mm - 1) > REMESH_TOLERANCE:
+        report(0.05, f"remeshing the wall to {params.size_mm} mm")
+        surface = remesh_isotropic(surface, RemeshParams(target_edge_mm=params.size_mm))
+    lap("surface")
+    wire_cell = wire_diameter = trimmed_mm = None
+    if filter_surface is not None:
+        report(0.1, "checking the filter")
+        check_filter(filter_surface, surface)
+        wire_diameter = params.wire_diameter_mm or wire_diameter_mm(filter_surface)
+        wire_cell = wire_diameter / params.wire_cells
+        lap("filter_check")
+    report(0.2, "growing prism layers")
+    layers = grow_layers(surface, params, obstacle=filter_surface)
+    lap("layers")
+    core_filter = None
+    if filter_surface is not None:
+        report(0.3, "trimming and remeshing the filter")
+        trimmed, trimmed_mm = trim_at_wall(filter_surface, layers, clearance_mm=wire_cell)
+        core_filter = remesh_filter(trimmed, wire_cell)
+        lap("filter_surface")
+    report(0.4, "meshing the core with tetrahedra")
+    mixed = mesh_core(layers, surface, params, filter_surface=core_filter, wire_cell_mm=wire_cell,
+                      out_dir=out_dir, threads=threads)
+    lap("core")
+    report(0.7, "writing VTU")
+    write_vtu(mixed, out_dir / "mesh.vtu")
+    lap("vtu")
+    report(0.8, "converting to OpenFOAM and checking")
+    check = _to_polymesh(out_dir)
+    lap("openfoam")
+    coverage, area = layers.coverage()
+    first = layers.first_layer_heights_mm()
+    counts = check["counts"]
+    warnings = []
+    if not check["ok"]:
+        warnings.append(f"checkMesh failed {check['failed_checks']} checks; see log.checkMesh")
+    if coverage < 0.95:
+        warnings.append(f"boundary layers cover {coverage:.1%} of the wall at full height (goal 95%)")
+    if trimmed_mm:
+        warnings.append(f"wire within {trimmed_mm:.2f} mm of the wall was cut away where the filter touches it")
+    result = MeshReport(
+        cells=MeshCellCounts(total=check["cells"], prism=counts["prism"] + counts["wedge"], tet=counts["tet"],
+                             pyramid=counts["pyramid"], hex=counts["hex"],
+                             polyhedron=counts["polyhedron"] + counts["tet_wedge"]),
+        points=check["points"], layers=params.layers, first_layer_mm=params.first_layer_mm,
+        first_layer_mm_measured=float(np.average(first, weights=area)),
+        first_layer_mm_range=(float(first.min()), float(first.max())),
+        layer_coverage=coverage, checkmesh_ok=check["ok"], checkmesh_failed_checks=check["failed_checks"],
+        max_non_orthogonality_deg=check["max_non_orthogonality_deg"],
+        mean_non_orthogonality_deg=check["mean_non_orthogonality_deg"],
+        max_skewness=check["max_skewness"], max_aspect_ratio=check["max_aspect_ratio"],
+        min_volume_mm3=check["min_volume"] * 1e9, patches=_patch_sizes(out_dir / "polyMesh" / "boundary"),
+        filter_trimmed_mm=trimmed_mm, wire_cell_mm=wire_cell, wire_diameter_mm=wire_diameter,
+        layer_stack_mm=params.layer_stack_mm, size_mm=params.size_mm, warnings=warnings, timings_s=timings,
+    )
+    (out_dir / "mesh.json").write_text(json.dumps(result.model_dump(), indent=2))
+    report(1.0, "mesh written")
+    return result
+
+
+def _check_vessel(surface: SurfaceMesh) -> None:
+    if not is_closed_manifold(surface):
+        raise InvalidInputError("the vessel surface is open or not manifold; a CFD mesh needs a closed lumen "
+                                "(cap the ends with `ivc surface`)")
+    names = [surface.patch_names[i] for i in np.unique(surface.face_patch)]
+    if not any(n.startswith("inlet") for n in names) or not any(n.startswith("outlet") for n in names):
+        raise InvalidInputError(f"the vessel surface needs inlet* and outlet* cap patches; it has {names}")
+
+
+def write_vtu(mesh: MixedMesh, path: Path) -> Path:
+    """The mixed mesh as VTU (mm) with a ``cell_kind`` array (0 prism layer, 1 core tetrahedron)."""
+    wedges = mesh.prisms[:, [0, 2, 1, 3, 5, 4]]  # VTK's wedge has its base normal pointing away from the top
+    meshio.Mesh(mesh.points_mm, [("wedge", wedges), ("tetra", mesh.tets)],
+                cell_data={"cell_kind": [np.zeros(len(wedges), np.int8), np.ones(len(mesh.tets), np.int8)]}
+                ).write(path, binary=True)
+    return path
+
+
+def _to_polymesh(out_dir: Path) -> dict:
+    """``gmshToFoam`` into ``out_dir/polyMesh`` with typed patches, then ``checkMesh``; its parsed figures."""
+    case = out_dir / "openfoam_case"
+    shutil.rmtree(case, ignore_errors=True)
+    write_minimal_system(case)
+    msh = out_dir / "mesh_foam.msh"
+    try:
+        run_tool("gmshToFoam", case, str(msh))
+        boundary = case / "constant" / "polyMesh" / "boundary"
+        present = _patch_sizes(boundary)
+        set_patch_types(boundary, {name: ("wall" if name in WALL_PATCHES else "patch") for name in present})
+        output = run_tool("checkMesh", case)
+    finally:
+        for log in case.glob("log.*"):
+            shutil.move(str(log), out_dir / log.name)
+        msh.unlink(missing_ok=True)
+    target = out_dir / "polyMesh"
+    shutil.rmtree(target, ignore_errors=True)
+    shutil.move(str(case / "constant" / "polyMesh"), target)
+    shutil.rmtree(case, ignore_errors=True)
+    return parse_checkmesh(output)
+
+
+def _patch_sizes(boundary_file: Path) -> dict[str, int]:
+    """Patch name -> number of faces, read from a polyMesh ``boundary`` file."""
+    text = boundary_file.read_text()
+    return {name: int(size) for name, size in re.findall(r"\n\s*(\w+)\s*\n\s*\{[^}]*?nFaces\s+(\d+);", text)}
