@@ -123,6 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
         CenterlineParams,
         GradientGrowingParams,
         LevelSetParams,
+        MeshParams,
         ReconstructionParams,
         RegionGrowingParams,
         ScissorsParams,
@@ -203,6 +204,14 @@ def build_parser() -> argparse.ArgumentParser:
     place.add_argument("--tilt-deg", type=float, help="deliberate tilt from the centerline, degrees")
     place.add_argument("--sheath-mm", type=float, help="inner diameter of the delivery sheath, mm (default 3)")
     place.add_argument("--rigid-wall", action="store_true", help="keep the vessel wall rigid")
+
+    mesh = commands.add_parser(
+        "mesh", help="CFD volume mesh: prism layers on the wall, tetrahedra inside, OpenFOAM polyMesh",
+        description="Mesh the lumen of a capped vessel surface. Writes MESH_DIR/polyMesh/ "
+        "(m), mesh.vtu and mesh.msh (mm), and mesh.json with cell counts, layer figures and checkMesh's verdict.")
+    mesh.add_argument("surface", type=Path, help="the capped vessel surface (.vtp with inlet/outlet patches)")
+    mesh.add_argument("--out", type=Path, required=True, metavar="MESH_DIR", help="output directory")
+    add_model_options(mesh, MeshParams)
     return parser
 
 
@@ -211,7 +220,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         handlers = {"phantom": _phantom, "segment": _segment, "surface": _surface, "centerline": _centerline,
-                    "demo": _demo, "filters": _filters, "place": _place}
+                    "demo": _demo, "filters": _filters, "place": _place,
+                    "mesh": _mesh}
         handler = handlers[args.command]
         handler(args)
     except IvcError as error:
@@ -259,6 +269,24 @@ def _place(args: argparse.Namespace) -> None:
         print(f"ivc: warning: {warning}", file=sys.stderr)
     for path in paths:
         print(path)
+
+
+def _mesh(args: argparse.Namespace) -> None:
+    from ivccommon.meshing import build_volume_mesh
+    from ivccommon.schemas import MeshParams
+    from ivccommon.surface.mesh import read_surface
+
+    params = model_from_options(MeshParams, args)
+    progress = Progress("mesh")
+    progress(0.0, f"reading {args.surface.name}")
+    vessel = read_surface(args.surface)
+    report = build_volume_mesh(vessel, args.out, params, progress=progress)
+    progress.done(f"{report.cells.total:,} cells ({report.cells.prism:,} prisms), layers on "
+                  f"{report.layer_coverage:.1%} of the wall, checkMesh {'OK' if report.checkmesh_ok else 'FAILED'}")
+    for warning in report.warnings:
+        print(f"ivc: warning: {warning}", file=sys.stderr)
+    for name in ("polyMesh", "mesh.vtu", "mesh.msh", "mesh.json"):
+        print(args.out / name)
 
 
 def _filters(args: argparse.Namespace) -> None:

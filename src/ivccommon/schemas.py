@@ -330,6 +330,62 @@ class PlacementParams(BaseModel):
         return self
 
 
+class MeshParams(BaseModel):
+    """CFD volume mesh: prism boundary layers on the vessel wall, tetrahedra inside (mm)."""
+
+    layers: int = Field(10, ge=1, le=30, description="prism layers on the vessel wall")
+    first_layer_mm: float = Field(0.05, gt=0.001, le=1, description="height of the layer on the wall, mm")
+    growth: float = Field(1.1, ge=1.0, le=2.0, description="height ratio of each layer to the one below")
+    size_mm: float = Field(1.0, gt=0.1, le=5, description="global cell size: wall edges and core tetrahedra, mm")
+
+    @model_validator(mode="after")
+    def _layers_fit(self) -> MeshParams:
+        if self.layer_stack_mm > 0.4 * 8.0:
+            raise ValueError(f"the {self.layers} layers are {self.layer_stack_mm:.2f} mm thick; veins of 8 mm "
+                             "radius need a stack below 3.2 mm")
+        return self
+
+    @property
+    def layer_stack_mm(self) -> float:
+        """Total height of the prism layers, mm."""
+        return float(sum(self.first_layer_mm * self.growth ** k for k in range(self.layers)))
+
+
+class MeshCellCounts(BaseModel):
+    """Cells of the volume mesh by type."""
+
+    total: int
+    prism: int
+    tet: int
+    pyramid: int = 0
+    hex: int = 0
+    polyhedron: int = 0
+
+
+class MeshReport(BaseModel):
+    """What ``mesh.json`` records about a volume mesh: size, layers and OpenFOAM's checks."""
+
+    model_config = ConfigDict(extra="allow")
+
+    cells: MeshCellCounts
+    points: int
+    layers: int
+    first_layer_mm: float = Field(description="requested height of the first layer, mm")
+    first_layer_mm_measured: float = Field(description="area-weighted mean first-layer height on the wall, mm")
+    first_layer_mm_range: tuple[float, float] = Field(description="smallest and largest first-layer height, mm")
+    layer_coverage: float = Field(description="share of the wall area with every layer within 10% of its height")
+    checkmesh_ok: bool
+    checkmesh_failed_checks: int
+    max_non_orthogonality_deg: float
+    mean_non_orthogonality_deg: float
+    max_skewness: float
+    max_aspect_ratio: float
+    min_volume_mm3: float
+    patches: dict[str, int] = Field(description="boundary patch name -> number of faces")
+    warnings: list[str] = Field(default_factory=list)
+    timings_s: dict[str, float] = Field(default_factory=dict)
+
+
 class PlacementRequest(BaseModel):
     """Place a filter in the vessel of a finished segmentation job."""
 
@@ -417,65 +473,3 @@ class PlacementResult(BaseModel):
                                       "(wall_model, wall_flexibility within), detach, outputs, total")
     warnings: list[str] = Field(default_factory=list)
 
-
-class MeshParams(BaseModel):
-    """CFD volume mesh: prism boundary layers on the vessel wall, tetrahedra inside (mm)."""
-
-    layers: int = Field(10, ge=1, le=30, description="prism layers on the vessel wall")
-    first_layer_mm: float = Field(0.05, gt=0.001, le=1, description="height of the layer on the wall, mm")
-    growth: float = Field(1.1, ge=1.0, le=2.0, description="height ratio of each layer to the one below")
-    size_mm: float = Field(1.0, gt=0.1, le=5, description="global cell size: wall edges and core tetrahedra, mm")
-    wire_cells: int = Field(4, ge=2, le=12, description="cells across a wire diameter next to the filter")
-    size_growth: float = Field(0.2, gt=0.02, le=1, description="increase of the cell size per mm away from the filter")
-    wire_diameter_mm: float | None = Field(
-        None, gt=0.02, le=3, description="the filter's thinnest wire, mm; None: measured on the filter surface")
-
-    @model_validator(mode="after")
-    def _layers_fit(self) -> MeshParams:
-        if self.layer_stack_mm > 0.4 * 8.0:
-            raise ValueError(f"the {self.layers} layers are {self.layer_stack_mm:.2f} mm thick; veins of 8 mm "
-                             "radius need a stack below 3.2 mm")
-        return self
-
-    @property
-    def layer_stack_mm(self) -> float:
-        """Total height of the prism layers, mm."""
-        return float(sum(self.first_layer_mm * self.growth ** k for k in range(self.layers)))
-
-
-class MeshCellCounts(BaseModel):
-    """Cells of the volume mesh by type."""
-
-    total: int
-    prism: int
-    tet: int
-    pyramid: int = 0
-    hex: int = 0
-    polyhedron: int = 0
-
-
-class MeshReport(BaseModel):
-    """What ``mesh.json`` records about a volume mesh: size, layers and OpenFOAM's checks."""
-
-    model_config = ConfigDict(extra="allow")
-
-    cells: MeshCellCounts
-    points: int
-    layers: int
-    first_layer_mm: float = Field(description="requested height of the first layer, mm")
-    first_layer_mm_measured: float = Field(description="area-weighted mean first-layer height on the wall, mm")
-    first_layer_mm_range: tuple[float, float] = Field(description="smallest and largest first-layer height, mm")
-    layer_coverage: float = Field(description="share of the wall area with every layer within 10% of its height")
-    checkmesh_ok: bool
-    checkmesh_failed_checks: int
-    max_non_orthogonality_deg: float
-    mean_non_orthogonality_deg: float
-    max_skewness: float
-    max_aspect_ratio: float
-    min_volume_mm3: float
-    patches: dict[str, int] = Field(description="boundary patch name -> number of faces")
-    filter_trimmed_mm: float | None = Field(
-        None, description="wire within this distance of the wall was cut away (contact), mm; None without filter")
-    wire_cell_mm: float | None = Field(None, description="cell size next to the filter wires, mm")
-    warnings: list[str] = Field(default_factory=list)
-    timings_s: dict[str, float] = Field(default_factory=dict)

@@ -1,11 +1,10 @@
 """The tetrahedral core inside the prism layers, meshed with Gmsh, and the mixed mesh written by Gmsh.
 
 Gmsh is the engine: its HXT algorithm (parallel Delaunay refinement and optimisation) meshes the
-volume bounded by the layers' top surface, the inner discs of the caps and the filter's surface,
-keeping those triangulations as they are, so the tetrahedra share faces with the prisms. Sizes
-come from a Gmsh size field: ``wire cell`` at the filter, growing linearly by ``size_growth`` per
-mm up to the global ``size_mm``. Gmsh then also holds the prisms and writes the whole mesh as
-MSH 4.1 (mm) and MSH 2.2 (m, for OpenFOAM's ``gmshToFoam``).
+volume bounded by the layers' top surface and the inner discs of the caps (triangulated by Gmsh's
+frontal algorithm), keeping those triangulations as they are, so the tetrahedra share faces with
+the prisms; ``size_mm`` caps the tetrahedra's size. Gmsh then also holds the prisms and writes the
+whole mesh as MSH 4.1 (mm) and MSH 2.2 (m, for OpenFOAM's ``gmshToFoam``).
 """
 
 from __future__ import annotations
@@ -21,7 +20,6 @@ import numpy as np
 from ivccommon.errors import IvcError
 from ivccommon.meshing.layers import PrismLayers
 from ivccommon.schemas import MeshParams
-from ivccommon.surface.mesh import SurfaceMesh
 
 TET, PRISM, TRIANGLE, QUAD = 4, 6, 2, 3
 """Gmsh element type numbers."""
@@ -55,12 +53,11 @@ def gmsh_session(threads: int):
         gmsh.finalize()
 
 
-def mesh_core(layers: PrismLayers, surface: SurfaceMesh, params: MeshParams, *, filter_surface: SurfaceMesh | None,
-              wire_cell_mm: float | None, out_dir: Path, threads: int | None = None) -> MixedMesh:
+def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads: int | None = None) -> MixedMesh:
     """Mesh the core with tetrahedra, join it to the prism layers, write ``mesh.msh`` and ``mesh_foam.msh``.
 
-    Node ids: wall vertex ``i`` at layer level ``k`` is ``k · n + i``; cap and filter nodes and Gmsh's new
-    nodes follow. ``filter_surface`` must lie inside the layers' top surface.
+    Node ids: wall vertex ``i`` at layer level ``k`` is ``k · n + i``; the caps' interior nodes and Gmsh's
+    new nodes follow.
     """
     threads = threads or max(1, len(os.sched_getaffinity(0)))
     n, levels = len(layers.wall_vertices), layers.n_layers
@@ -76,11 +73,6 @@ def mesh_core(layers: PrismLayers, surface: SurfaceMesh, params: MeshParams, *, 
         cap_faces[name] = ids[triangles]
         points.append(interior)
         next_id += len(interior)
-    filter_faces = None
-    if filter_surface is not None:
-        filter_faces = next_id + filter_surface.faces
-        points.append(filter_surface.vertices_mm)
-        next_id += len(filter_surface.vertices_mm)
     known = np.concatenate(points)
     top_faces = top_ids[layers.wall_faces]
     with gmsh_session(threads):
@@ -91,14 +83,8 @@ def mesh_core(layers: PrismLayers, surface: SurfaceMesh, params: MeshParams, *, 
         cap_entities = {name: _discrete_surface(next(entity), faces, known, added)
                         for name, faces in cap_faces.items()}
         outer += list(cap_entities.values())
-        loops = [gmsh.model.geo.addSurfaceLoop(outer)]
-        filter_entity = None
-        if filter_faces is not None:
-            filter_entity = _discrete_surface(next(entity), filter_faces, known, added)
-            loops.append(gmsh.model.geo.addSurfaceLoop([filter_entity]))
-        gmsh.model.geo.addVolume(loops, 1)
+        gmsh.model.geo.addVolume([gmsh.model.geo.addSurfaceLoop(outer)], 1)
         gmsh.model.geo.synchronize()
-        _size_field(params, filter_entity, wire_cell_mm)
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT
         gmsh.option.setNumber("Mesh.Renumber", 0)  # keep our node ids
         gmsh.option.setNumber("Mesh.MeshSizeMax", params.size_mm)
@@ -120,8 +106,6 @@ def mesh_core(layers: PrismLayers, surface: SurfaceMesh, params: MeshParams, *, 
         for name in layers.rims:
             patches[name] = [cap_faces[name][:, ::-1] if _faces_inward(cap_faces[name], all_points, layers) else
                              cap_faces[name], layers.rim_quads(name)]
-        if filter_faces is not None:
-            patches["filter"] = [filter_faces[:, ::-1]]  # filter outward normals point into the fluid
         _add_layers_and_groups(prisms, patches, all_points, n * levels, entity)
         gmsh.option.setNumber("Mesh.Binary", 1)
         gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
@@ -143,18 +127,6 @@ def _discrete_surface(tag: int, faces: np.ndarray, points: np.ndarray, added: np
     gmsh.model.mesh.addNodes(2, tag, (ids + 1).tolist(), points[ids].ravel().tolist())
     gmsh.model.mesh.addElementsByType(tag, TRIANGLE, [], (faces + 1).ravel().tolist())
     return tag
-
-
-def _size_field(params: MeshParams, filter_entity: int | None, wire_cell_mm: float | None) -> None:
-    """Cell size: ``wire_cell_mm`` on the filter growing by ``size_growth`` per mm, at most ``size_mm``."""
-    if filter_entity is None or wire_cell_mm is None:
-        return
-    fields = gmsh.model.mesh.field
-    distance = fields.add("Distance")
-    fields.setNumbers(distance, "SurfacesList", [filter_entity])
-    size = fields.add("MathEval")
-    fields.setString(size, "F", f"Min({wire_cell_mm} + {params.size_growth} * F{distance}, {params.size_mm})")
-    fields.setAsBackgroundMesh(size)
 
 
 def _add_layers_and_groups(prisms: np.ndarray, patches: dict[str, list[np.ndarray]], points: np.ndarray,

@@ -6,7 +6,6 @@ stack stay flat in the cap) by a stack thickness ``t`` split into layers that gr
 The stack is thinned, never dropped, where it would not fit:
 
 - where the lumen is narrow (a ray along the direction meets the wall again within 2.5 t);
-- near the filter (``t`` at most half the gap from the wall to the wires);
 - where a prism would turn inside out (any of its six corner Jacobians not positive).
 
 Thickness changes no faster than ``THICKNESS_SLOPE`` mm per mm along the wall, so the layers
@@ -32,8 +31,6 @@ THICKNESS_SLOPE = 0.25
 """Largest change of stack thickness per mm along the wall (mm/mm)."""
 NARROW_FACTOR = 0.4
 """A stack may fill at most this share of the distance to the opposite wall."""
-FILTER_FACTOR = 0.5
-"""A stack may fill at most this share of the gap between the wall and the filter."""
 MIN_THICKNESS_SHARE = 0.1
 """The thinnest stack, as a share of the full stack (its layers keep their ratios)."""
 
@@ -104,11 +101,10 @@ def layer_levels_mm(params: MeshParams) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(heights)])
 
 
-def grow_layers(surface: SurfaceMesh, params: MeshParams, *, obstacle: SurfaceMesh | None = None) -> PrismLayers:
+def grow_layers(surface: SurfaceMesh, params: MeshParams) -> PrismLayers:
     """Grow ``params.layers`` prism layers inward from the ``wall`` patch of a closed vessel surface.
 
-    ``obstacle`` (the deployed filter) thins the stack where it comes near the wall. Raises
-    InvalidInputError when the surface has no wall patch or a stack cannot be made valid.
+    Raises InvalidInputError when the surface has no wall patch or a stack cannot be made valid.
     """
     if "wall" not in surface.patch_names:
         raise InvalidInputError("the surface has no 'wall' patch to grow boundary layers on")
@@ -124,11 +120,8 @@ def grow_layers(surface: SurfaceMesh, params: MeshParams, *, obstacle: SurfaceMe
     levels = layer_levels_mm(params)
     full = levels[-1]
     thickness = np.full(len(points), full)
-    locator = surface_locator(points, wall_faces)
+    locator = _locator(points, wall_faces)
     thickness = np.minimum(thickness, NARROW_FACTOR * _ray_clearance_mm(locator, points, direction, 2.5 * full))
-    if obstacle is not None:
-        gap = distance_to_surface_mm(surface_locator(obstacle.vertices_mm, obstacle.faces), points)
-        thickness = np.minimum(thickness, FILTER_FACTOR * gap)
     thickness = np.maximum(thickness, MIN_THICKNESS_SHARE * full)
     edges = _edges(wall_faces)
     for _ in range(20):
@@ -150,10 +143,11 @@ def grow_layers(surface: SurfaceMesh, params: MeshParams, *, obstacle: SurfaceMe
 
 
 def _rims(surface: SurfaceMesh, wall_index: int, local: np.ndarray
-          ) -> tuple[dict[str, np.ndarray], dict[int, np.ndarray]]:
-    """Rim edges of each cap (local indices, in the cap triangles' order) and the cap normal at each rim vertex."""
+          ) -> tuple[dict[str, np.ndarray], dict[int, tuple[np.ndarray, np.ndarray]]]:
+    """Rim edges of each cap (local indices, in the cap triangles' order) and, for each rim vertex, its cap's
+    unit normal and centre."""
     rims: dict[str, np.ndarray] = {}
-    cap_normal: dict[int, np.ndarray] = {}
+    cap_normal: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     wall_edges = {tuple(e) for e in _directed_edges(surface.faces[surface.face_patch == wall_index])}
     for index, name in enumerate(surface.patch_names):
         if index == wall_index:
@@ -168,8 +162,9 @@ def _rims(surface: SurfaceMesh, wall_index: int, local: np.ndarray
         if len(rim) == 0:
             continue
         rims[name] = local[rim]
+        centre = surface.vertices_mm[np.unique(rim)].mean(axis=0)
         for vertex in np.unique(rims[name]):
-            cap_normal[int(vertex)] = normal
+            cap_normal[int(vertex)] = (normal, centre)
     return rims, cap_normal
 
 
@@ -181,8 +176,10 @@ def _edges(faces: np.ndarray) -> np.ndarray:
     return np.unique(np.sort(_directed_edges(faces), axis=1), axis=0)
 
 
-def _inward_directions(points: np.ndarray, faces: np.ndarray, cap_normal: dict[int, np.ndarray]) -> np.ndarray:
-    """Unit inward direction at each vertex: angle-weighted face normals, in the cap plane on rims."""
+def _inward_directions(points: np.ndarray, faces: np.ndarray,
+                       caps: dict[int, tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Unit inward direction at each vertex: angle-weighted face normals; on a rim, towards the cap's centre in
+    its plane (the wall may meet an oblique cap at any angle, where its normal would leave the plane)."""
     tri = points[faces]
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
@@ -192,8 +189,9 @@ def _inward_directions(points: np.ndarray, faces: np.ndarray, cap_normal: dict[i
         b = tri[:, (corner + 2) % 3] - tri[:, corner]
         cos = np.einsum("ij,ij->i", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
         np.add.at(direction, faces[:, corner], -np.arccos(np.clip(cos, -1, 1))[:, None] * normal)
-    for vertex, n in cap_normal.items():
-        direction[vertex] -= direction[vertex].dot(n) * n
+    for vertex, (n, centre) in caps.items():
+        towards = centre - points[vertex]
+        direction[vertex] = towards - towards.dot(n) * n
     return direction / np.linalg.norm(direction, axis=1, keepdims=True)
 
 
@@ -226,7 +224,7 @@ def _inverted_prisms(points: np.ndarray, direction: np.ndarray, thickness: np.nd
     return bad
 
 
-def surface_locator(vertices: np.ndarray, faces: np.ndarray) -> vtkStaticCellLocator:
+def _locator(vertices: np.ndarray, faces: np.ndarray) -> vtkStaticCellLocator:
     points = vtkPoints()
     points.SetData(numpy_to_vtk(np.ascontiguousarray(vertices, dtype=np.float64), deep=True))
     cells = vtkCellArray()
@@ -240,16 +238,6 @@ def surface_locator(vertices: np.ndarray, faces: np.ndarray) -> vtkStaticCellLoc
     locator.BuildLocator()
     locator._polydata = polydata  # keep the data alive with the locator
     return locator
-
-
-def distance_to_surface_mm(locator: vtkStaticCellLocator, points: np.ndarray) -> np.ndarray:
-    """Distance from each point to the located surface, mm."""
-    closest, cell, sub, dist2 = [0.0, 0.0, 0.0], mutable(0), mutable(0), mutable(0.0)
-    out = np.empty(len(points))
-    for i, p in enumerate(points):
-        locator.FindClosestPoint(p, closest, cell, sub, dist2)
-        out[i] = float(dist2) ** 0.5
-    return out
 
 
 def _ray_clearance_mm(locator: vtkStaticCellLocator, points: np.ndarray, direction: np.ndarray, reach_mm: float

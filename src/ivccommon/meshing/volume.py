@@ -1,10 +1,10 @@
-"""The volume-mesh stage: vessel surface (and deployed filter) -> prism-layered tetrahedral CFD mesh.
+"""The volume-mesh stage: capped vessel surface -> prism-layered tetrahedral CFD mesh of its lumen.
 
-Order: check the inputs; remesh the wall to the global size; check, measure and trim the filter;
-grow the prism layers (:mod:`.layers`); mesh the core with Gmsh (:mod:`.core`); write VTU with
-meshio; convert to an OpenFOAM polyMesh with ``gmshToFoam`` (wall and filter patches typed
-``wall``, inlets and outlets ``patch``); run ``checkMesh`` and record its verdict in ``mesh.json``.
-Lengths are mm everywhere except in ``polyMesh``, which is in metres (OpenFOAM's SI units).
+Order: check the surface; remesh the wall to the global size; grow the prism layers
+(:mod:`.layers`); mesh the core with Gmsh (:mod:`.core`); write VTU with meshio; convert to an
+OpenFOAM polyMesh with ``gmshToFoam`` (the wall patch typed ``wall``, inlets and outlets
+``patch``); run ``checkMesh`` and record its verdict in ``mesh.json``. Lengths are mm everywhere
+except in ``polyMesh``, which is in metres (OpenFOAM's SI units).
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ import numpy as np
 
 from ivccommon.errors import InvalidInputError
 from ivccommon.meshing.core import MixedMesh, mesh_core
-from ivccommon.meshing.filter_domain import check_filter, remesh_filter, trim_at_wall, wire_diameter_mm
 from ivccommon.meshing.layers import grow_layers
 from ivccommon.openfoam import parse_checkmesh, run_tool, set_patch_types, write_minimal_system
 from ivccommon.schemas import MeshCellCounts, MeshParams, MeshReport, RemeshParams
@@ -32,18 +31,16 @@ from ivccommon.surface.remeshing import remesh_isotropic
 ProgressCallback = Callable[[float, str], None]
 REMESH_TOLERANCE = 0.25
 """The wall is remeshed when its mean edge differs from ``size_mm`` by more than this share."""
-WALL_PATCHES = ("wall", "filter")
+WALL_PATCHES = ("wall",)
 
 
 def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | None = None, *,
-                      filter_surface: SurfaceMesh | None = None, threads: int | None = None,
-                      progress: ProgressCallback | None = None) -> MeshReport:
-    """Mesh the lumen of ``surface`` minus ``filter_surface`` into ``out_dir``.
+                      threads: int | None = None, progress: ProgressCallback | None = None) -> MeshReport:
+    """Mesh the lumen of ``surface`` into ``out_dir``.
 
     Writes ``polyMesh/`` (m), ``mesh.vtu`` and ``mesh.msh`` (MSH 4.1, mm), ``mesh.json`` and the
     OpenFOAM logs ``log.gmshToFoam`` and ``log.checkMesh``. Raises InvalidInputError for an open
-    surface, a surface without inlets and outlets, or a filter that is open, self-intersecting or
-    outside the vessel; MeshingError when Gmsh fails.
+    surface or one without inlets and outlets; MeshingError when Gmsh fails.
     """
     params = params or MeshParams()
     report = progress or (lambda fraction, message: None)
@@ -66,25 +63,11 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         report(0.05, f"remeshing the wall to {params.size_mm} mm")
         surface = remesh_isotropic(surface, RemeshParams(target_edge_mm=params.size_mm))
     lap("surface")
-    wire_cell = wire_diameter = trimmed_mm = None
-    if filter_surface is not None:
-        report(0.1, "checking the filter")
-        check_filter(filter_surface, surface)
-        wire_diameter = params.wire_diameter_mm or wire_diameter_mm(filter_surface)
-        wire_cell = wire_diameter / params.wire_cells
-        lap("filter_check")
     report(0.2, "growing prism layers")
-    layers = grow_layers(surface, params, obstacle=filter_surface)
+    layers = grow_layers(surface, params)
     lap("layers")
-    core_filter = None
-    if filter_surface is not None:
-        report(0.3, "trimming and remeshing the filter")
-        trimmed, trimmed_mm = trim_at_wall(filter_surface, layers, clearance_mm=wire_cell)
-        core_filter = remesh_filter(trimmed, wire_cell)
-        lap("filter_surface")
-    report(0.4, "meshing the core with tetrahedra")
-    mixed = mesh_core(layers, surface, params, filter_surface=core_filter, wire_cell_mm=wire_cell,
-                      out_dir=out_dir, threads=threads)
+    report(0.3, "meshing the core with tetrahedra")
+    mixed = mesh_core(layers, params, out_dir=out_dir, threads=threads)
     lap("core")
     report(0.7, "writing VTU")
     write_vtu(mixed, out_dir / "mesh.vtu")
@@ -100,8 +83,6 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         warnings.append(f"checkMesh failed {check['failed_checks']} checks; see log.checkMesh")
     if coverage < 0.95:
         warnings.append(f"boundary layers cover {coverage:.1%} of the wall at full height (goal 95%)")
-    if trimmed_mm:
-        warnings.append(f"wire within {trimmed_mm:.2f} mm of the wall was cut away where the filter touches it")
     result = MeshReport(
         cells=MeshCellCounts(total=check["cells"], prism=counts["prism"] + counts["wedge"], tet=counts["tet"],
                              pyramid=counts["pyramid"], hex=counts["hex"],
@@ -114,7 +95,6 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         mean_non_orthogonality_deg=check["mean_non_orthogonality_deg"],
         max_skewness=check["max_skewness"], max_aspect_ratio=check["max_aspect_ratio"],
         min_volume_mm3=check["min_volume"] * 1e9, patches=_patch_sizes(out_dir / "polyMesh" / "boundary"),
-        filter_trimmed_mm=trimmed_mm, wire_cell_mm=wire_cell, wire_diameter_mm=wire_diameter,
         layer_stack_mm=params.layer_stack_mm, size_mm=params.size_mm, warnings=warnings, timings_s=timings,
     )
     (out_dir / "mesh.json").write_text(json.dumps(result.model_dump(), indent=2))

@@ -1,0 +1,143 @@
+"""The CFD volume mesher: prism layers, tetrahedral core, OpenFOAM polyMesh, checkMesh (real OpenFOAM and Gmsh)."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+
+import meshio
+import numpy as np
+import pytest
+
+from ivccommon.errors import InvalidInputError
+from ivccommon.meshing import build_volume_mesh
+from ivccommon.schemas import MeshParams
+from ivccommon.surface.extraction import signed_volume_mm3
+from ivccommon.surface.mesh import SurfaceMesh, write_surface
+from ivccommon.surface.primitives import capped_tube
+
+RADIUS_MM = 10.0
+
+
+@pytest.fixture(scope="module")
+def tube() -> SurfaceMesh:
+    return capped_tube(RADIUS_MM, edge_mm=1.0, length_mm=60.0)
+
+
+@pytest.fixture(scope="module")
+def tube_mesh(tube, tmp_path_factory):
+    out = tmp_path_factory.mktemp("tube_mesh")
+    return build_volume_mesh(tube, out), out
+
+
+def cell_volumes_mm3(path) -> np.ndarray:
+    """Volumes of the VTU's wedges (split in three tetrahedra) and tetrahedra, mm³ (positive when valid)."""
+    mesh = meshio.read(path)
+
+    def tet_volume(points, a, b, c, d):
+        return np.einsum("ij,ij->i", np.cross(points[b] - points[a], points[c] - points[a]),
+                         points[d] - points[a]) / 6
+
+    volumes = []
+    for block in mesh.cells:
+        cells = block.data
+        if block.type == "tetra":
+            volumes.append(tet_volume(mesh.points, *cells.T))
+        elif block.type == "wedge":  # VTK order: base (0, 1, 2) facing away from the top (3, 4, 5)
+            c = cells.T
+            volumes.append(-(tet_volume(mesh.points, c[0], c[1], c[2], c[3])
+                             + tet_volume(mesh.points, c[1], c[2], c[3], c[4])
+                             + tet_volume(mesh.points, c[2], c[3], c[4], c[5])))
+    return np.concatenate(volumes)
+
+
+def boundary_types(out) -> dict[str, str]:
+    text = (out / "polyMesh" / "boundary").read_text()
+    return dict(re.findall(r"\n\s*(\w+)\s*\n\s*\{[^}]*?type\s+(\w+);", text))
+
+
+def test_tube_mesh_passes_checkmesh_with_ten_layers_of_50_um(tube_mesh, tube):
+    report, out = tube_mesh
+    assert report.checkmesh_ok and report.checkmesh_failed_checks == 0
+    wall_faces = int((tube.face_patch == 0).sum())
+    assert report.cells.prism == 10 * wall_faces
+    assert report.cells.tet > 0 and report.cells.total == report.cells.prism + report.cells.tet
+    assert report.first_layer_mm_measured == pytest.approx(0.05, rel=0.10)
+    lo, hi = report.first_layer_mm_range
+    assert 0.045 <= lo <= hi <= 0.055  # ±10% on every wall triangle of a straight tube
+    assert report.layer_coverage >= 0.95
+    assert report.max_non_orthogonality_deg < 70 and report.max_skewness < 4
+    saved = json.loads((out / "mesh.json").read_text())
+    for key in ("cells", "layers", "first_layer_mm_measured", "layer_coverage", "checkmesh_ok",
+                "max_non_orthogonality_deg", "max_skewness", "patches"):
+        assert key in saved
+    assert set(saved["cells"]) >= {"total", "prism", "tet", "pyramid", "hex", "polyhedron"}
+
+
+def test_cells_fill_the_lumen_exactly_with_positive_volumes(tube_mesh, tube):
+    _, out = tube_mesh
+    volumes = cell_volumes_mm3(out / "mesh.vtu")
+    assert volumes.min() > 0
+    # the prisms and tetrahedra tile the capped tube: same volume to round-off (relative 1e-9)
+    assert volumes.sum() == pytest.approx(signed_volume_mm3(tube.vertices_mm, tube.faces), rel=1e-9)
+
+
+def test_polymesh_is_in_metres_and_the_exports_agree(tube_mesh, tube):
+    report, out = tube_mesh
+    points_text = (out / "polyMesh" / "points").read_text()
+    body = points_text[points_text.index("(", points_text.index("}")) + 1:]
+    coords = np.array(re.findall(r"\(([^()]+)\)", body)[:report.points], dtype=object)
+    points = np.array([[float(v) for v in c.split()] for c in coords])
+    radius_m = np.hypot(points[:, 0], points[:, 1]).max()
+    assert radius_m == pytest.approx(RADIUS_MM * 1e-3, rel=1e-6)  # mm converted to m once, exactly
+    assert np.ptp(points[:, 2]) == pytest.approx(0.060, rel=1e-9)
+    vtu = meshio.read(out / "mesh.vtu")
+    assert np.hypot(vtu.points[:, 0], vtu.points[:, 1]).max() == pytest.approx(RADIUS_MM, rel=1e-6)  # mm
+    msh = meshio.read(out / "mesh.msh")
+    counts = {block.type: len(block.data) for block in msh.cells}
+    assert counts.get("wedge", 0) == report.cells.prism and counts.get("tetra", 0) == report.cells.tet
+
+
+def test_patches_keep_their_names_and_openfoam_types(tube_mesh, tube):
+    report, out = tube_mesh
+    assert boundary_types(out) == {"wall": "wall", "inlet": "patch", "outlet": "patch"}
+    wall_faces = int((tube.face_patch == 0).sum())
+    assert report.patches["wall"] == wall_faces
+    rim = int((tube.face_patch == 1).sum())  # a fan cap has one rim edge per triangle
+    assert report.patches["inlet"] > 10 * rim  # the layers' side quads plus the core's disc
+
+
+def test_open_surface_is_refused(tube, tmp_path):
+    keep = tube.face_patch != 1
+    open_tube = SurfaceMesh(tube.vertices_mm, tube.faces[keep], tube.face_patch[keep], tube.patch_names)
+    with pytest.raises(InvalidInputError, match="open"):
+        build_volume_mesh(open_tube, tmp_path)
+
+
+def test_surface_without_inlets_is_refused(tube, tmp_path):
+    walls = SurfaceMesh(tube.vertices_mm, tube.faces)
+    with pytest.raises(InvalidInputError, match="inlet"):
+        build_volume_mesh(walls, tmp_path)
+
+
+def test_layer_stack_too_thick_for_a_vein_is_refused():
+    with pytest.raises(ValueError, match="thick"):
+        MeshParams(layers=30, first_layer_mm=0.5, growth=1.2)
+
+
+def test_cli_writes_the_mesh_directory(tube, tmp_path):
+    surface = write_surface(tube, tmp_path / "tube.vtp")
+    done = subprocess.run([sys.executable, "-m", "ivccommon.cli", "mesh", str(surface), "--out", str(tmp_path / "m"),
+                           "--layers", "5", "--first-layer-mm", "0.1", "--growth", "1.2", "--size-mm", "1.5"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    for name in ("polyMesh/boundary", "mesh.vtu", "mesh.msh", "mesh.json"):
+        assert (tmp_path / "m" / name).is_file()
+    report = json.loads((tmp_path / "m" / "mesh.json").read_text())
+    assert report["layers"] == 5 and report["checkmesh_ok"]
+    assert report["first_layer_mm_measured"] == pytest.approx(0.1, rel=0.1)
+    bad = subprocess.run([sys.executable, "-m", "ivccommon.cli", "mesh", str(tmp_path / "missing.vtp"), "--out",
+                          str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "error" in bad.stderr
