@@ -8,6 +8,9 @@ The stack is thinned, never dropped, where it would not fit:
 - where the lumen is narrow (a ray along the direction meets the wall again within 2.5 t);
 - where a prism would turn inside out (any of its six corner Jacobians not positive).
 
+Directions that graze a face around a crease are turned until they point into the lumen from every
+face (where no such direction exists, the wall is folded and the surface is refused).
+
 Thickness changes no faster than ``THICKNESS_SLOPE`` mm per mm along the wall, so the layers
 taper smoothly. Written here because the meshers we use do not grow layers from a given
 triangulated wall with these controls: Gmsh's ``extrudeBoundaryLayer`` works on its own CAD
@@ -31,6 +34,9 @@ THICKNESS_SLOPE = 0.25
 """Largest change of stack thickness per mm along the wall (mm/mm)."""
 NARROW_FACTOR = 0.4
 """A stack may fill at most this share of the distance to the opposite wall."""
+VISIBILITY_MARGIN = 0.2
+"""A growth direction must make at least this cosine with the inward normal of every face around it."""
+VISIBILITY_PASSES = 50
 MIN_THICKNESS_SHARE = 0.1
 """The thinnest stack, as a share of the full stack (its layers keep their ratios)."""
 
@@ -116,30 +122,37 @@ def grow_layers(surface: SurfaceMesh, params: MeshParams) -> PrismLayers:
     local = np.full(len(surface.vertices_mm), -1)
     local[wall_vertices] = np.arange(len(wall_vertices))
     rims, cap_normal = _rims(surface, wall_index, local)
-    direction = _inward_directions(points, wall_faces, cap_normal)
     levels = layer_levels_mm(params)
     full = levels[-1]
-    thickness = np.full(len(points), full)
-    locator = _locator(points, wall_faces)
-    thickness = np.minimum(thickness, NARROW_FACTOR * _ray_clearance_mm(locator, points, direction, 2.5 * full))
-    thickness = np.maximum(thickness, MIN_THICKNESS_SHARE * full)
     edges = _edges(wall_faces)
-    for _ in range(20):
-        thickness = _limit_slope(thickness, points, edges)
-        bad = _inverted_prisms(points, direction, thickness, wall_faces)
-        if not bad.any():
-            break
-        culprits = np.unique(wall_faces[bad])
-        if np.all(thickness[culprits] <= MIN_THICKNESS_SHARE * full * 1.0001):
-            break
-        thickness[culprits] = np.maximum(0.5 * thickness[culprits], MIN_THICKNESS_SHARE * full)
-    bad = _inverted_prisms(points, direction, thickness, wall_faces)
+    direction = _inward_directions(points, wall_faces, cap_normal)
+    thickness, bad = _fitted_thickness(points, direction, wall_faces, edges, full)
     if bad.any():
         where = points[wall_faces[bad][0]].mean(axis=0).round(1).tolist()
         raise InvalidInputError(f"{int(bad.sum())} boundary-layer prisms would be inverted even when thinned, "
-                                f"first near {where} mm; the wall is folded there (smooth or remesh the surface)")
+                                f"first near {where} mm; the wall is folded there (no direction leaves every "
+                                "triangle around a vertex into the lumen)")
     stack = points[None] + (levels / full)[:, None, None] * (thickness[:, None] * direction)[None]
     return PrismLayers(stack, wall_vertices, wall_faces, thickness, float(full), rims)
+
+
+def _fitted_thickness(points: np.ndarray, direction: np.ndarray, faces: np.ndarray, edges: np.ndarray,
+                      full: float) -> tuple[np.ndarray, np.ndarray]:
+    """Stack thickness at each vertex (narrow places and inverting prisms thinned, slope limited) and which
+    wall triangles still have an inverted prism at the thinnest stack."""
+    locator = _locator(points, faces)
+    thickness = np.minimum(full, NARROW_FACTOR * _ray_clearance_mm(locator, points, direction, 2.5 * full))
+    thickness = np.maximum(thickness, MIN_THICKNESS_SHARE * full)
+    for _ in range(20):
+        thickness = _limit_slope(thickness, points, edges)
+        bad = _inverted_prisms(points, direction, thickness, faces)
+        if not bad.any():
+            break
+        culprits = np.unique(faces[bad])
+        if np.all(thickness[culprits] <= MIN_THICKNESS_SHARE * full * 1.0001):
+            break
+        thickness[culprits] = np.maximum(0.5 * thickness[culprits], MIN_THICKNESS_SHARE * full)
+    return thickness, _inverted_prisms(points, direction, thickness, faces)
 
 
 def _rims(surface: SurfaceMesh, wall_index: int, local: np.ndarray
@@ -189,10 +202,29 @@ def _inward_directions(points: np.ndarray, faces: np.ndarray,
         b = tri[:, (corner + 2) % 3] - tri[:, corner]
         cos = np.einsum("ij,ij->i", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
         np.add.at(direction, faces[:, corner], -np.arccos(np.clip(cos, -1, 1))[:, None] * normal)
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    direction = _visible(direction, normal, faces, set(caps))
     for vertex, (n, centre) in caps.items():
         towards = centre - points[vertex]
         direction[vertex] = towards - towards.dot(n) * n
     return direction / np.linalg.norm(direction, axis=1, keepdims=True)
+
+
+def _visible(direction: np.ndarray, normal: np.ndarray, faces: np.ndarray, fixed: set[int]) -> np.ndarray:
+    """Turn directions that graze or leave an adjacent face (at creases and saddles) until each points into
+    the lumen from all its faces, by pushing them away from the outward normals of the faces they fail."""
+    direction = direction.copy()
+    for _ in range(VISIBILITY_PASSES):
+        failing = np.einsum("fcj,fj->fc", direction[faces], normal) > -VISIBILITY_MARGIN
+        failing &= ~np.isin(faces, list(fixed))
+        if not failing.any():
+            break
+        push = np.zeros_like(direction)
+        rows, corners = np.nonzero(failing)
+        np.add.at(push, faces[rows, corners], normal[rows])
+        direction -= 0.5 * push
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    return direction
 
 
 def _limit_slope(thickness: np.ndarray, points: np.ndarray, edges: np.ndarray) -> np.ndarray:

@@ -95,7 +95,8 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         mean_non_orthogonality_deg=check["mean_non_orthogonality_deg"],
         max_skewness=check["max_skewness"], max_aspect_ratio=check["max_aspect_ratio"],
         min_volume_mm3=check["min_volume"] * 1e9, patches=_patch_sizes(out_dir / "polyMesh" / "boundary"),
-        layer_stack_mm=params.layer_stack_mm, size_mm=params.size_mm, warnings=warnings, timings_s=timings,
+        layer_stack_mm=params.layer_stack_mm, size_mm=params.size_mm,
+        warnings=warnings, timings_s=timings,
     )
     (out_dir / "mesh.json").write_text(json.dumps(result.model_dump(), indent=2))
     report(1.0, "mesh written")
