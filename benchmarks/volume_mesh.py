@@ -34,7 +34,7 @@ def one_case(anatomy: str, size_mm: float) -> dict:
 
     from ivccommon.imaging.phantom import make_phantom
     from ivccommon.meshing import build_volume_mesh
-    from ivccommon.meshing.core import gmsh_session
+    from ivccommon.meshing.core import add_fixed_surface, gmsh_session
     from ivccommon.pipeline import build_surface
     from ivccommon.schemas import MeshParams, RemeshParams, SurfaceParams
     from ivccommon.surface.remeshing import remesh_isotropic
@@ -49,9 +49,7 @@ def one_case(anatomy: str, size_mm: float) -> dict:
     start = time.perf_counter()
     with gmsh_session(2):  # the reference: Gmsh's HXT tetrahedra in the same surface, no layers
         gmsh.model.add("reference")
-        gmsh.model.addDiscreteEntity(2, 1)
-        gmsh.model.mesh.addNodes(2, 1, list(range(1, len(wall.vertices_mm) + 1)), wall.vertices_mm.ravel().tolist())
-        gmsh.model.mesh.addElementsByType(1, 2, [], (wall.faces + 1).ravel().tolist())
+        add_fixed_surface(1, wall.faces, wall.vertices_mm)
         gmsh.model.geo.addVolume([gmsh.model.geo.addSurfaceLoop([1])])
         gmsh.model.geo.synchronize()
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)
@@ -70,7 +68,7 @@ def one_case(anatomy: str, size_mm: float) -> dict:
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "reference_gmsh_tets_s": round(reference, 2), "reference_cells": reference_cells,
         "ratio_to_gmsh": round(ours / reference, 2), "cells_per_s": int(report.cells.total / ours),
-        "goal_met": bool(report.cells.total < 1.2e6 or ours * 1e6 / report.cells.total < GOAL_SECONDS),
+        "goal_met": bool(ours * 1e6 / report.cells.total < GOAL_SECONDS),  # time scaled to 1 M cells
         "surface_triangles": int(len(surface.faces)),
     }
 

@@ -1,4 +1,4 @@
-"""CFD volume meshes of the vessel lumen (minus a deployed filter): prism boundary layers and tetrahedra."""
+"""CFD volume meshes of the vessel lumen: prism boundary layers and tetrahedra (a deployed filter is to come)."""
 
 from ivccommon.meshing.core import MeshingError
 from ivccommon.meshing.volume import build_volume_mesh

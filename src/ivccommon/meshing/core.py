@@ -62,13 +62,12 @@ def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads
     threads = threads or max(1, len(os.sched_getaffinity(0)))
     n, levels = len(layers.wall_vertices), layers.n_layers
     top_ids = levels * n + np.arange(n)
-    caps = {name: _cap_disc(layers.points_mm[levels], _loop(edges), params.size_mm)
-            for name, edges in layers.rims.items()}
     points = [layers.points_mm.reshape(-1, 3)]
     next_id = len(points[0])
     cap_faces: dict[str, np.ndarray] = {}
-    for name, (interior, triangles) in caps.items():
-        loop = _loop(layers.rims[name])
+    for name, edges in layers.rims.items():
+        loop = _loop(edges)
+        interior, triangles = _cap_disc(layers.points_mm[levels], loop, params.size_mm)
         ids = np.concatenate([top_ids[loop], next_id + np.arange(len(interior))])
         cap_faces[name] = ids[triangles]
         points.append(interior)
@@ -79,10 +78,7 @@ def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads
         gmsh.model.add("ivc")
         entity = iter(range(1, 1000))
         added = np.zeros(len(known), bool)
-        outer = [_discrete_surface(next(entity), top_faces, known, added)]
-        cap_entities = {name: _discrete_surface(next(entity), faces, known, added)
-                        for name, faces in cap_faces.items()}
-        outer += list(cap_entities.values())
+        outer = [add_fixed_surface(next(entity), faces, known, added) for faces in [top_faces, *cap_faces.values()]]
         gmsh.model.geo.addVolume([gmsh.model.geo.addSurfaceLoop(outer)], 1)
         gmsh.model.geo.synchronize()
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT
@@ -117,13 +113,14 @@ def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads
     return MixedMesh(all_points, prisms, tets, patches)
 
 
-def _discrete_surface(tag: int, faces: np.ndarray, points: np.ndarray, added: np.ndarray) -> int:
+def add_fixed_surface(tag: int, faces: np.ndarray, points: np.ndarray, added: np.ndarray | None = None) -> int:
     """A Gmsh discrete surface holding ``faces`` (0-based ids into ``points``) as its fixed mesh; its nodes
-    not yet in the model (``added`` false) are added to it."""
+    not yet in the model (``added`` false; all when None) are added to it."""
     gmsh.model.addDiscreteEntity(2, tag)
     ids = np.unique(faces)
-    ids = ids[~added[ids]]
-    added[ids] = True
+    if added is not None:
+        ids = ids[~added[ids]]
+        added[ids] = True
     gmsh.model.mesh.addNodes(2, tag, (ids + 1).tolist(), points[ids].ravel().tolist())
     gmsh.model.mesh.addElementsByType(tag, TRIANGLE, [], (faces + 1).ravel().tolist())
     return tag

@@ -22,13 +22,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
-from vtkmodules.vtkCommonCore import mutable, vtkPoints
-from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData, vtkStaticCellLocator
+from vtkmodules.vtkCommonCore import mutable
+from vtkmodules.vtkCommonDataModel import vtkStaticCellLocator
 
 from ivccommon.errors import InvalidInputError
 from ivccommon.schemas import MeshParams
-from ivccommon.surface.mesh import SurfaceMesh
+from ivccommon.surface.mesh import SurfaceMesh, to_polydata
 
 THICKNESS_SLOPE = 0.25
 """Largest change of stack thickness per mm along the wall (mm/mm)."""
@@ -257,14 +256,7 @@ def _inverted_prisms(points: np.ndarray, direction: np.ndarray, thickness: np.nd
 
 
 def _locator(vertices: np.ndarray, faces: np.ndarray) -> vtkStaticCellLocator:
-    points = vtkPoints()
-    points.SetData(numpy_to_vtk(np.ascontiguousarray(vertices, dtype=np.float64), deep=True))
-    cells = vtkCellArray()
-    cells.SetData(numpy_to_vtkIdTypeArray(np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64), deep=True),
-                  numpy_to_vtkIdTypeArray(np.ascontiguousarray(faces, dtype=np.int64).ravel(), deep=True))
-    polydata = vtkPolyData()
-    polydata.SetPoints(points)
-    polydata.SetPolys(cells)
+    polydata = to_polydata(SurfaceMesh(vertices, faces))
     locator = vtkStaticCellLocator()
     locator.SetDataSet(polydata)
     locator.BuildLocator()

@@ -73,7 +73,7 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
     write_vtu(mixed, out_dir / "mesh.vtu")
     lap("vtu")
     report(0.8, "converting to OpenFOAM and checking")
-    check = _to_polymesh(out_dir)
+    check, patch_faces = _to_polymesh(out_dir)
     lap("openfoam")
     coverage, area = layers.coverage()
     first = layers.first_layer_heights_mm()
@@ -94,7 +94,7 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         max_non_orthogonality_deg=check["max_non_orthogonality_deg"],
         mean_non_orthogonality_deg=check["mean_non_orthogonality_deg"],
         max_skewness=check["max_skewness"], max_aspect_ratio=check["max_aspect_ratio"],
-        min_volume_mm3=check["min_volume"] * 1e9, patches=_patch_sizes(out_dir / "polyMesh" / "boundary"),
+        min_volume_mm3=check["min_volume"] * 1e9, patches=patch_faces,
         layer_stack_mm=params.layer_stack_mm, size_mm=params.size_mm,
         warnings=warnings, timings_s=timings,
     )
@@ -121,8 +121,9 @@ def write_vtu(mesh: MixedMesh, path: Path) -> Path:
     return path
 
 
-def _to_polymesh(out_dir: Path) -> dict:
-    """``gmshToFoam`` into ``out_dir/polyMesh`` with typed patches, then ``checkMesh``; its parsed figures."""
+def _to_polymesh(out_dir: Path) -> tuple[dict, dict[str, int]]:
+    """``gmshToFoam`` into ``out_dir/polyMesh`` with typed patches, then ``checkMesh``: its parsed figures and
+    the faces of each patch."""
     case = out_dir / "openfoam_case"
     shutil.rmtree(case, ignore_errors=True)
     write_minimal_system(case)
@@ -141,7 +142,7 @@ def _to_polymesh(out_dir: Path) -> dict:
     shutil.rmtree(target, ignore_errors=True)
     shutil.move(str(case / "constant" / "polyMesh"), target)
     shutil.rmtree(case, ignore_errors=True)
-    return parse_checkmesh(output)
+    return parse_checkmesh(output), present
 
 
 def _patch_sizes(boundary_file: Path) -> dict[str, int]:
