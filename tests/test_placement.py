@@ -30,6 +30,7 @@ import pytest
 from ivccommon.devices import catalog_design, design_facts
 from ivccommon.devices.export import deployed_design_surface, design_surface
 from ivccommon.errors import InvalidInputError
+from ivccommon.meshing.filter import load_deployed
 from ivccommon.placement.deploy import (
     PlacementError,
     SmoothWall,
@@ -196,7 +197,10 @@ def test_rigid_wall_stays_put_and_the_legs_press_harder(rigid, placed, tubes):
 def test_outputs_are_written_and_read_back(rigid, tmp_path):
     paths = write_placement(rigid, tmp_path / "out")
     assert {p.name for p in paths.values()} == {"placement.json", "filter_deployed.vtp", "filter_deployed.stl",
-                                                "vessel_deformed.vtp"}
+                                                "filter_deployed.json", "vessel_deformed.vtp"}
+    deployed = load_deployed(tmp_path / "out" / "filter_deployed.stl")  # the wire graph beside the surface
+    assert deployed.design == rigid.device.design
+    assert np.allclose(deployed.node_positions_mm["apex"], rigid.node_positions["apex"], atol=1e-5)
     data = json.loads((tmp_path / "out" / "placement.json").read_text())
     for key in ("tilt_deg", "max_wall_penetration_mm", "prestrain_max", "strain_max", "apex_mm", "members",
                 "max_wall_displacement_mm", "warnings", "timings", "asymmetry"):

@@ -207,9 +207,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     mesh = commands.add_parser(
         "mesh", help="CFD volume mesh: prism layers on the wall, tetrahedra inside, OpenFOAM polyMesh",
-        description="Mesh the lumen of a capped vessel surface. Writes MESH_DIR/polyMesh/ "
+        description="Mesh the lumen of a capped vessel surface, less a deployed filter. Writes MESH_DIR/polyMesh/ "
         "(m), mesh.vtu and mesh.msh (mm), and mesh.json with cell counts, layer figures and checkMesh's verdict.")
-    mesh.add_argument("surface", type=Path, help="the capped vessel surface (.vtp with inlet/outlet patches)")
+    mesh.add_argument("surface", type=Path, help="the capped vessel surface (.vtp with inlet/outlet patches); "
+                      "with a filter, the placement's vessel_deformed.vtp")
+    mesh.add_argument("--filter-deployed", type=Path, metavar="FILTER",
+                      help="the placement's filter_deployed.stl/.vtp (with filter_deployed.json beside it) or "
+                      "filter_deployed.json: mesh around its wires (patch 'filter')")
     mesh.add_argument("--out", type=Path, required=True, metavar="MESH_DIR", help="output directory")
     add_model_options(mesh, MeshParams)
     return parser
@@ -273,6 +277,7 @@ def _place(args: argparse.Namespace) -> None:
 
 def _mesh(args: argparse.Namespace) -> None:
     from ivccommon.meshing import build_volume_mesh
+    from ivccommon.meshing.filter import load_deployed
     from ivccommon.schemas import MeshParams
     from ivccommon.surface.mesh import read_surface
 
@@ -280,7 +285,8 @@ def _mesh(args: argparse.Namespace) -> None:
     progress = Progress("mesh")
     progress(0.0, f"reading {args.surface.name}")
     vessel = read_surface(args.surface)
-    report = build_volume_mesh(vessel, args.out, params, progress=progress)
+    deployed = load_deployed(args.filter_deployed) if args.filter_deployed else None
+    report = build_volume_mesh(vessel, args.out, params, deployed=deployed, progress=progress)
     progress.done(f"{report.cells.total:,} cells ({report.cells.prism:,} prisms), layers on "
                   f"{report.layer_coverage:.1%} of the wall, checkMesh {'OK' if report.checkmesh_ok else 'FAILED'}")
     for warning in report.warnings:

@@ -6,6 +6,7 @@ manufacturer's geometry; see :mod:`ivccommon.devices.model` for the file format 
 """
 
 from ivccommon.devices.model import (
+    DeployedFilter,
     DesignFacts,
     DesignSummary,
     FilterDesign,
@@ -22,6 +23,7 @@ from ivccommon.devices.model import (
 
 __all__ = [
     "DesignFacts",
+    "DeployedFilter",
     "DesignSummary",
     "FilterDesign",
     "catalog_design",

@@ -192,8 +192,13 @@ def rigid_piece(part: RigidPart, *, segments: int = DEFAULT_SEGMENTS):
     return cylinder.transform(matrix)
 
 
-def design_surface(design: FilterDesign, *, segments: int = DEFAULT_SEGMENTS) -> SurfaceMesh:
-    """The design as one watertight triangle surface (mm), one patch per member or rigid-part kind."""
+def design_surface(design: FilterDesign, *, segments: int = DEFAULT_SEGMENTS,
+                   simplify_mm: float | None = SIMPLIFY_MM) -> SurfaceMesh:
+    """The design as one watertight triangle surface (mm), one patch per member or rigid-part kind.
+
+    ``simplify_mm`` lets edges collapse where the surface moves by less than that (slivers of the union,
+    and rings along straight runs); None keeps every ring, for a surface of a chosen resolution.
+    """
     from manifold3d import Manifold, OpType
 
     if not 3 <= segments <= 64:
@@ -210,8 +215,9 @@ def design_surface(design: FilterDesign, *, segments: int = DEFAULT_SEGMENTS) ->
     parts = solid.decompose()
     if len(parts) > 1:
         solid = Manifold.batch_boolean([p for p in parts if abs(p.volume()) > MIN_BODY_MM3], OpType.Add)
-    # Intersections leave slivers (edges of nanometres); collapse them, moving the surface by < SIMPLIFY_MM.
-    solid = solid.as_original().simplify(SIMPLIFY_MM)
+    if simplify_mm is not None:
+        # Intersections leave slivers (edges of nanometres); collapse them, moving the surface by < simplify_mm.
+        solid = solid.as_original().simplify(simplify_mm)
     if solid.is_empty():
         raise EmptyResultError(f"the surface of {design.name} came out empty ({solid.status()})")
     mesh = solid.to_mesh64()
@@ -243,6 +249,25 @@ def moved_design(design: FilterDesign, node_positions: Mapping[str, Sequence[flo
                                            "axis": tuple(float(c) for c in _unit(np.asarray(axis, float)))})
         parts.append(part)
     return design.model_copy(update={"nodes": nodes, "rigid_parts": parts})
+
+
+def refined_design(design: FilterDesign, step_mm: float) -> FilterDesign:
+    """A copy of ``design`` with a node at least every ``step_mm`` along each member (new nodes on the straight
+    edges, ids ``member:k``), so that a sweep has a ring every ``step_mm``; not re-validated."""
+    nodes = dict(design.nodes)
+    members = []
+    for member in design.members:
+        ids = [member.nodes[0]]
+        for a, b in zip(member.nodes[:-1], member.nodes[1:], strict=True):
+            start, end = np.asarray(nodes[a], float), np.asarray(nodes[b], float)
+            count = max(1, int(np.ceil(np.linalg.norm(end - start) / step_mm)))
+            for k in range(1, count):
+                node = f"{member.name}:{len(ids)}"
+                nodes[node] = tuple(float(c) for c in start + (end - start) * k / count)
+                ids.append(node)
+            ids.append(b)
+        members.append(member.model_copy(update={"nodes": ids}))
+    return design.model_copy(update={"nodes": nodes, "members": members})
 
 
 def deployed_design_surface(design: FilterDesign, node_positions: Mapping[str, Sequence[float]], *,

@@ -226,6 +226,45 @@ class FilterDesign(_Model):
         return np.array([self.nodes[i] for i in ids], dtype=float)
 
 
+class DeployedFilter(BaseModel):
+    """A design in its deployed shape in the patient, as a placement leaves it (vessel frame, LPS mm).
+
+    ``design`` is the catalog design (free shape, device frame); ``node_positions_mm`` every node's deployed
+    position and ``rigid_parts`` every hub or sleeve's deployed (centre, axis). ``apex_mm`` and ``axis``
+    place the device axis, which orients laser-cut struts radially when the wires are swept again.
+    """
+
+    design: FilterDesign
+    apex_mm: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    node_positions_mm: dict[str, tuple[float, float, float]]
+    rigid_parts: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = Field(
+        default_factory=dict)
+
+    @model_validator(mode="after")
+    def _every_node_placed(self) -> DeployedFilter:
+        values = [*self.node_positions_mm.values(), self.apex_mm, self.axis,
+                  *(v for pair in self.rigid_parts.values() for v in pair)]
+        if not np.isfinite(np.asarray(values, float)).all():
+            raise PydanticCustomError("deployed_finite", "deployed positions must be finite numbers")
+        missing = set(self.design.nodes) - set(self.node_positions_mm)
+        if missing:
+            raise PydanticCustomError("deployed_nodes", "{count} design nodes have no deployed position, e.g. {some}",
+                                      {"count": len(missing), "some": ", ".join(sorted(missing)[:3])})
+        if float(np.linalg.norm(self.axis)) < 1e-9:
+            raise PydanticCustomError("deployed_axis", "the device axis must not be zero")
+        return self
+
+    def device_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rotation R, origin): a vessel point ``x`` is ``R @ d + origin`` for its device-frame ``d``; the
+        device frame's z is the axis and its origin the apex."""
+        z = np.asarray(self.axis, float) / np.linalg.norm(self.axis)
+        helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        x = np.cross(helper, z)
+        x /= np.linalg.norm(x)
+        return np.column_stack([x, np.cross(z, x), z]), np.asarray(self.apex_mm, float)
+
+
 def design_problems(design: FilterDesign) -> list[str]:
     """What makes a field-valid design inconsistent: dangling ids, orphan nodes, duplicates, apex, length."""
     problems: list[str] = []

@@ -2,9 +2,12 @@
 
 Gmsh is the engine: its HXT algorithm (parallel Delaunay refinement and optimisation) meshes the
 volume bounded by the layers' top surface and the inner discs of the caps (triangulated by Gmsh's
-frontal algorithm), keeping those triangulations as they are, so the tetrahedra share faces with
-the prisms; ``size_mm`` caps the tetrahedra's size. Gmsh then also holds the prisms and writes the
-whole mesh as MSH 4.1 (mm) and MSH 2.2 (m, for OpenFOAM's ``gmshToFoam``).
+frontal algorithm), less the filter's solid when there is one (:mod:`.filter`), keeping those
+triangulations as they are, so the tetrahedra share faces with the prisms; ``size_mm`` caps the
+tetrahedra's size. Around a filter the size grows from the wire cell by ``SIZE_GRADIENT`` mm per mm
+(a Gmsh distance field; the boundary's own sizes are not interpolated, which would grade far too
+slowly across a lumen). Gmsh then also holds the prisms and writes the whole mesh as MSH 4.1 (mm)
+and MSH 2.2 (m, for OpenFOAM's ``gmshToFoam``).
 """
 
 from __future__ import annotations
@@ -18,12 +21,16 @@ import gmsh
 import numpy as np
 
 from ivccommon.errors import IvcError
+from ivccommon.meshing.filter import FilterHole
 from ivccommon.meshing.layers import PrismLayers
 from ivccommon.schemas import MeshParams
 
 TET, PRISM, TRIANGLE, QUAD = 4, 6, 2, 3
 """Gmsh element type numbers."""
 FLUID = "fluid"
+FILTER = "filter"
+SIZE_GRADIENT = 0.3
+"""Growth of the tetrahedra's size away from the filter, mm per mm."""
 
 
 class MeshingError(IvcError):
@@ -53,11 +60,13 @@ def gmsh_session(threads: int):
         gmsh.finalize()
 
 
-def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads: int | None = None) -> MixedMesh:
-    """Mesh the core with tetrahedra, join it to the prism layers, write ``mesh.msh`` and ``mesh_foam.msh``.
+def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads: int | None = None,
+              hole: FilterHole | None = None) -> MixedMesh:
+    """Mesh the core (less the ``hole``) with tetrahedra, join it to the prism layers, write ``mesh.msh`` and
+    ``mesh_foam.msh``.
 
-    Node ids: wall vertex ``i`` at layer level ``k`` is ``k · n + i``; the caps' interior nodes and Gmsh's
-    new nodes follow.
+    Node ids: wall vertex ``i`` at layer level ``k`` is ``k · n + i``; the caps' interior nodes, the
+    filter's nodes and Gmsh's new nodes follow.
     """
     threads = threads or max(1, len(os.sched_getaffinity(0)))
     n, levels = len(layers.wall_vertices), layers.n_layers
@@ -72,6 +81,10 @@ def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads
         cap_faces[name] = ids[triangles]
         points.append(interior)
         next_id += len(interior)
+    filter_faces = []
+    if hole is not None:
+        filter_faces = [next_id + faces for faces in _components(hole.surface.faces)]
+        points.append(hole.surface.vertices_mm)
     known = np.concatenate(points)
     top_faces = top_ids[layers.wall_faces]
     with gmsh_session(threads):
@@ -79,11 +92,15 @@ def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads
         entity = iter(range(1, 1000))
         added = np.zeros(len(known), bool)
         outer = [add_fixed_surface(next(entity), faces, known, added) for faces in [top_faces, *cap_faces.values()]]
-        gmsh.model.geo.addVolume([gmsh.model.geo.addSurfaceLoop(outer)], 1)
+        holes = [add_fixed_surface(next(entity), faces, known, added) for faces in filter_faces]
+        loops = [gmsh.model.geo.addSurfaceLoop(outer)] + [gmsh.model.geo.addSurfaceLoop([h]) for h in holes]
+        gmsh.model.geo.addVolume(loops, 1)
         gmsh.model.geo.synchronize()
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT
         gmsh.option.setNumber("Mesh.Renumber", 0)  # keep our node ids
         gmsh.option.setNumber("Mesh.MeshSizeMax", params.size_mm)
+        if hole is not None:
+            _grade_from(holes, hole.cell_mm, params.size_mm)
         try:
             gmsh.model.mesh.generate(3)
         except Exception as exc:  # Gmsh raises plain Exception with its last error
@@ -102,6 +119,8 @@ def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads
         for name in layers.rims:
             patches[name] = [cap_faces[name][:, ::-1] if _faces_inward(cap_faces[name], all_points, layers) else
                              cap_faces[name], layers.rim_quads(name)]
+        if filter_faces:
+            patches[FILTER] = [np.concatenate(filter_faces)[:, ::-1]]  # out of the blood, into the metal
         _add_layers_and_groups(prisms, patches, all_points, n * levels, entity)
         gmsh.option.setNumber("Mesh.Binary", 1)
         gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
@@ -111,6 +130,35 @@ def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads
         gmsh.option.setNumber("Mesh.ScalingFactor", 1e-3)  # mm -> m, the one conversion for OpenFOAM
         gmsh.write(str(out_dir / "mesh_foam.msh"))
     return MixedMesh(all_points, prisms, tets, patches)
+
+
+def _grade_from(surfaces: list[int], cell_mm: float, size_mm: float) -> None:
+    """Tetrahedra of ``cell_mm`` on the ``surfaces``, growing by SIZE_GRADIENT per mm up to ``size_mm``."""
+    field = gmsh.model.mesh.field
+    distance = field.add("Distance")
+    field.setNumbers(distance, "SurfacesList", surfaces)
+    threshold = field.add("Threshold")
+    field.setNumber(threshold, "InField", distance)
+    field.setNumber(threshold, "SizeMin", cell_mm)
+    field.setNumber(threshold, "SizeMax", size_mm)
+    field.setNumber(threshold, "DistMin", 0.0)
+    field.setNumber(threshold, "DistMax", (size_mm - cell_mm) / SIZE_GRADIENT)
+    field.setAsBackgroundMesh(threshold)
+    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+
+
+def _components(faces: np.ndarray) -> list[np.ndarray]:
+    """The triangles of each connected piece of a surface (pieces sharing a vertex are one)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = int(faces.max()) + 1
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    _, label = connected_components(coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)),
+                                    directed=False)
+    piece = label[faces[:, 0]]
+    return [faces[piece == k] for k in np.unique(piece)]
 
 
 def add_fixed_surface(tag: int, faces: np.ndarray, points: np.ndarray, added: np.ndarray | None = None) -> int:

@@ -6,6 +6,8 @@ stack stay flat in the cap) by a stack thickness ``t`` split into layers that gr
 The stack is thinned, never dropped, where it would not fit:
 
 - where the lumen is narrow (a ray along the direction meets the wall again within 2.5 t);
+- where something inside the lumen (a filter's wires, :class:`Obstacles`) comes nearer the wall than
+  the stack plus a gap;
 - where a prism would turn inside out (any of its six corner Jacobians not positive).
 
 Directions that graze a face around a crease are turned until they point into the lumen from every
@@ -38,6 +40,25 @@ VISIBILITY_MARGIN = 0.2
 VISIBILITY_PASSES = 50
 MIN_THICKNESS_SHARE = 0.1
 """The thinnest stack, as a share of the full stack (its layers keep their ratios)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Obstacles:
+    """Balls inside the lumen the layers' top must keep a gap from: centres (k, 3) and radii (k,), mm."""
+
+    points_mm: np.ndarray
+    radius_mm: np.ndarray
+
+    def clearance_mm(self, points: np.ndarray) -> np.ndarray:
+        """Distance from each point (n, 3) to the nearest ball's surface, mm (negative inside one; inf if none)."""
+        from scipy.spatial import cKDTree
+
+        if len(self.points_mm) == 0:
+            return np.full(len(points), np.inf)
+        k = min(8, len(self.points_mm))
+        distance, nearest = cKDTree(self.points_mm).query(points, k=k)
+        distance, nearest = distance.reshape(len(points), k), nearest.reshape(len(points), k)
+        return (distance - self.radius_mm[nearest]).min(axis=1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,8 +127,10 @@ def layer_levels_mm(params: MeshParams) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(heights)])
 
 
-def grow_layers(surface: SurfaceMesh, params: MeshParams) -> PrismLayers:
-    """Grow ``params.layers`` prism layers inward from the ``wall`` patch of a closed vessel surface.
+def grow_layers(surface: SurfaceMesh, params: MeshParams, obstacles: Obstacles | None = None, *,
+                gap_mm: float = 0.0) -> PrismLayers:
+    """Grow ``params.layers`` prism layers inward from the ``wall`` patch of a closed vessel surface, thinned
+    so that their top stays ``gap_mm`` from the ``obstacles`` where it can.
 
     Raises InvalidInputError when the surface has no wall patch or a stack cannot be made valid.
     """
@@ -125,7 +148,8 @@ def grow_layers(surface: SurfaceMesh, params: MeshParams) -> PrismLayers:
     full = levels[-1]
     edges = _edges(wall_faces)
     direction = _inward_directions(points, wall_faces, cap_normal)
-    thickness, bad = _fitted_thickness(points, direction, wall_faces, edges, full)
+    room = None if obstacles is None else obstacles.clearance_mm(points) - gap_mm
+    thickness, bad = _fitted_thickness(points, direction, wall_faces, edges, full, room)
     if bad.any():
         where = points[wall_faces[bad][0]].mean(axis=0).round(1).tolist()
         raise InvalidInputError(f"{int(bad.sum())} boundary-layer prisms would be inverted even when thinned, "
@@ -136,11 +160,13 @@ def grow_layers(surface: SurfaceMesh, params: MeshParams) -> PrismLayers:
 
 
 def _fitted_thickness(points: np.ndarray, direction: np.ndarray, faces: np.ndarray, edges: np.ndarray,
-                      full: float) -> tuple[np.ndarray, np.ndarray]:
-    """Stack thickness at each vertex (narrow places and inverting prisms thinned, slope limited) and which
-    wall triangles still have an inverted prism at the thinnest stack."""
+                      full: float, room: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Stack thickness at each vertex (narrow places, the ``room`` below obstacles and inverting prisms
+    thinned, slope limited) and which wall triangles still have an inverted prism at the thinnest stack."""
     locator = _locator(points, faces)
     thickness = np.minimum(full, NARROW_FACTOR * _ray_clearance_mm(locator, points, direction, 2.5 * full))
+    if room is not None:
+        thickness = np.minimum(thickness, room)
     thickness = np.maximum(thickness, MIN_THICKNESS_SHARE * full)
     for _ in range(20):
         thickness = _limit_slope(thickness, points, edges)

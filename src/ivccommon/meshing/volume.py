@@ -1,10 +1,12 @@
 """The volume-mesh stage: capped vessel surface -> prism-layered tetrahedral CFD mesh of its lumen.
 
 Order: check the surface; remesh the wall to the global size; grow the prism layers
-(:mod:`.layers`); mesh the core with Gmsh (:mod:`.core`); write VTU with meshio; convert to an
-OpenFOAM polyMesh with ``gmshToFoam`` (the wall patch typed ``wall``, inlets and outlets
-``patch``); run ``checkMesh`` and record its verdict in ``mesh.json``. Lengths are mm everywhere
-except in ``polyMesh``, which is in metres (OpenFOAM's SI units).
+(:mod:`.layers`), thinned under a deployed filter's wires; sweep the filter's wires at the wire
+cell and cut them at the layers (:mod:`.filter`); mesh the core less the filter with Gmsh
+(:mod:`.core`); write VTU with meshio; convert to an OpenFOAM polyMesh with ``gmshToFoam`` (the
+``wall`` and ``filter`` patches typed ``wall``, inlets and outlets ``patch``); run ``checkMesh`` and
+record its verdict in ``mesh.json``. Lengths are mm everywhere except in ``polyMesh``, which is in
+metres (OpenFOAM's SI units).
 """
 
 from __future__ import annotations
@@ -19,28 +21,44 @@ from pathlib import Path
 import meshio
 import numpy as np
 
+from ivccommon.devices.model import DeployedFilter
 from ivccommon.errors import InvalidInputError
-from ivccommon.meshing.core import MixedMesh, mesh_core
+from ivccommon.meshing.core import FILTER, MixedMesh, mesh_core
+from ivccommon.meshing.filter import (
+    filter_hole,
+    lumen_depth,
+    room_above_layers,
+    wire_cell_mm,
+    wires_to_keep,
+)
 from ivccommon.meshing.layers import grow_layers
 from ivccommon.openfoam import parse_checkmesh, run_tool, set_patch_types, write_minimal_system
 from ivccommon.schemas import MeshCellCounts, MeshParams, MeshReport, RemeshParams
-from ivccommon.surface.mesh import SurfaceMesh
+from ivccommon.surface.mesh import SurfaceMesh, write_surface
 from ivccommon.surface.reconstruction import is_closed_manifold
 from ivccommon.surface.remeshing import remesh_isotropic
 
 ProgressCallback = Callable[[float, str], None]
 REMESH_TOLERANCE = 0.25
 """The wall is remeshed when its mean edge differs from ``size_mm`` by more than this share."""
-WALL_PATCHES = ("wall",)
+WALL_PATCHES = ("wall", FILTER)
+GAP_SHARE = 0.5
+"""The filter's wires keep this share of ``size_mm`` from the layers' top (where they come nearer, the
+layers thin, and where they still come nearer, the wires are cut)."""
+KEEP_STACK_SHARE = 0.5
+"""Wires stay in the mesh where at least this share of the layer stack (plus the gap) fits under them."""
+KEPT_WARNING = 0.9
 
 
 def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | None = None, *,
-                      threads: int | None = None, progress: ProgressCallback | None = None) -> MeshReport:
-    """Mesh the lumen of ``surface`` into ``out_dir``.
+                      deployed: DeployedFilter | None = None, threads: int | None = None,
+                      progress: ProgressCallback | None = None) -> MeshReport:
+    """Mesh the lumen of ``surface`` (less the ``deployed`` filter, in the same frame) into ``out_dir``.
 
     Writes ``polyMesh/`` (m), ``mesh.vtu`` and ``mesh.msh`` (MSH 4.1, mm), ``mesh.json`` and the
-    OpenFOAM logs ``log.gmshToFoam`` and ``log.checkMesh``. Raises InvalidInputError for an open
-    surface or one without inlets and outlets; MeshingError when Gmsh fails.
+    OpenFOAM logs ``log.gmshToFoam`` and ``log.checkMesh``, and with a filter ``filter_meshed.vtp``
+    (the wires as meshed). Raises InvalidInputError for an open surface, one without inlets and
+    outlets, or a filter outside it; MeshingError when Gmsh fails.
     """
     params = params or MeshParams()
     report = progress or (lambda fraction, message: None)
@@ -64,10 +82,23 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         surface = remesh_isotropic(surface, RemeshParams(target_edge_mm=params.size_mm))
     lap("surface")
     report(0.2, "growing prism layers")
-    layers = grow_layers(surface, params)
+    gap = GAP_SHARE * params.size_mm
+    obstacles = depth = None
+    if deployed is not None:
+        cell = wire_cell_mm(deployed.design)
+        depth = lumen_depth(surface)
+        obstacles = wires_to_keep(deployed, depth, cell_mm=cell, min_gap_mm=KEEP_STACK_SHARE * params.layer_stack_mm
+                                  + gap)
+    layers = grow_layers(surface, params, obstacles, gap_mm=gap)
     lap("layers")
+    hole = None
+    if deployed is not None:
+        report(0.25, f"sweeping the filter's wires at {cell:.3f} mm")
+        hole = filter_hole(deployed, room_above_layers(depth, layers), gap_mm=gap, cell_mm=cell)
+        write_surface(hole.surface, out_dir / "filter_meshed.vtp")
+        lap("filter")
     report(0.3, "meshing the core with tetrahedra")
-    mixed = mesh_core(layers, params, out_dir=out_dir, threads=threads)
+    mixed = mesh_core(layers, params, out_dir=out_dir, threads=threads, hole=hole)
     lap("core")
     report(0.7, "writing VTU")
     write_vtu(mixed, out_dir / "mesh.vtu")
@@ -83,6 +114,15 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         warnings.append(f"checkMesh failed {check['failed_checks']} checks; see log.checkMesh")
     if coverage < 0.95:
         warnings.append(f"boundary layers cover {coverage:.1%} of the wall at full height (goal 95%)")
+    extra = {}
+    if hole is not None:
+        extra = {"filter": deployed.design.name, "filter_cell_mm": round(hole.cell_mm, 4),
+                 "filter_gap_mm": gap, "filter_wire_length_mm": round(hole.wire_length_mm, 2),
+                 "filter_kept_share": round(hole.kept_share, 4), "filter_cut_members": list(hole.cut_members)}
+        if hole.kept_share < KEPT_WARNING:
+            near = KEEP_STACK_SHARE * params.layer_stack_mm + gap
+            warnings.append(f"only {hole.kept_share:.0%} of the filter's wire length is meshed: the rest runs within "
+                            f"about {near:.1f} mm of the wall, inside the boundary layers, and was cut away")
     result = MeshReport(
         cells=MeshCellCounts(total=check["cells"], prism=counts["prism"] + counts["wedge"], tet=counts["tet"],
                              pyramid=counts["pyramid"], hex=counts["hex"],
@@ -96,7 +136,7 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         max_skewness=check["max_skewness"], max_aspect_ratio=check["max_aspect_ratio"],
         min_volume_mm3=check["min_volume"] * 1e9, patches=patch_faces,
         layer_stack_mm=params.layer_stack_mm, size_mm=params.size_mm,
-        warnings=warnings, timings_s=timings,
+        warnings=warnings, timings_s=timings, **extra,
     )
     (out_dir / "mesh.json").write_text(json.dumps(result.model_dump(), indent=2))
     report(1.0, "mesh written")

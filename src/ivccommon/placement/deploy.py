@@ -89,7 +89,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ivccommon.devices.export import deployed_design_surface
-from ivccommon.devices.model import FilterDesign, design_facts
+from ivccommon.devices.model import DeployedFilter, FilterDesign, design_facts
 from ivccommon.errors import InvalidInputError, IvcError
 from ivccommon.placement.beam import rotation_log
 from ivccommon.placement.crimp import (
@@ -753,6 +753,8 @@ class Placement:
     crimped_positions: np.ndarray = field(repr=False)
     wall_displacement: np.ndarray = field(repr=False)
     device: DeviceBeamModel = field(repr=False)
+    deployed: DeployedFilter = field(repr=False)
+    """The design with its deployed node and rigid-part positions, for sweeping it again (e.g. to mesh)."""
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -1499,11 +1501,17 @@ def _outputs(
         crimped_positions=to_vessel(crimped_positions),
         wall_displacement=wall_displacement,
         device=device,
+        deployed=DeployedFilter(
+            design=design, apex_mm=point(apex0), axis=point(rotation[:, 2]),
+            node_positions_mm={k: point(to_vessel(v)) for k, v in node_positions.items()},
+            rigid_parts={name: (point(to_vessel(centre)), point(rotation @ axis)) for name, (centre, axis) in
+                         parts.items()}),
     )
 
 
 def write_placement(placement: Placement, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``placement.json``, ``filter_deployed.vtp``/``.stl`` and ``vessel_deformed.vtp`` to ``out_dir``.
+    """Write ``placement.json``, ``filter_deployed.vtp``/``.stl``/``.json`` and ``vessel_deformed.vtp`` to
+    ``out_dir``; ``filter_deployed.json`` is the :class:`DeployedFilter` (the wires, for the mesher).
 
     Surfaces through :func:`~ivccommon.surface.mesh.write_surface` and the JSON through a temporary file
     and a rename, so that every file appears whole. Returns the paths by kind.
@@ -1515,9 +1523,14 @@ def write_placement(placement: Placement, out_dir: str | Path) -> dict[str, Path
         "filter_stl": write_surface(placement.filter_surface, out / "filter_deployed.stl"),
         "vessel_vtp": write_surface(placement.vessel_surface, out / "vessel_deformed.vtp"),
     }
-    target = out / "placement.json"
-    temporary = out / f".{target.name}.tmp"
-    temporary.write_text(json.dumps(placement.result.model_dump(mode="json"), indent=2) + "\n", encoding="utf-8")
-    temporary.replace(target)
-    paths["json"] = target
+    paths["filter_json"] = _write_whole(out / "filter_deployed.json", placement.deployed.model_dump_json(indent=1))
+    paths["json"] = _write_whole(out / "placement.json", json.dumps(placement.result.model_dump(mode="json"),
+                                                                    indent=2))
     return paths
+
+
+def _write_whole(target: Path, text: str) -> Path:
+    temporary = target.parent / f".{target.name}.tmp"
+    temporary.write_text(text + "\n", encoding="utf-8")
+    temporary.replace(target)
+    return target

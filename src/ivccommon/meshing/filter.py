@@ -1,0 +1,217 @@
+"""The deployed filter as a hole in the CFD domain: its wires swept again at the mesh's resolution and
+cut where they enter the near-wall layers.
+
+The placement's ``filter_deployed.stl`` is swept for pictures, with one ring per design node: its
+triangles are millimetres long and a tenth of a millimetre wide, and no mesher we tried refines them
+into a usable boundary (MeshLab's remeshing and Gmsh's reparametrisation both fail on them). So the
+mesher sweeps the wires again from the deployed wire graph (:class:`DeployedFilter`, the placement's
+``filter_deployed.json``), with the export's own sweep on a copy of the design that has a node every
+wire cell (a quarter of the thinnest section: four cells across a wire) and as many sides. The
+union's slivers are then evened out by MeshLab's isotropic remeshing to the wire cell; Gmsh's HXT
+accepts the result, where it aborts on the raw union.
+
+Where a wire lies on the vessel wall or crosses it (legs and hooks press into the vein), it would
+cut the prism layers, and a gap narrower than a cell between wire and wall cannot be meshed well.
+Wires nearer the wall than part of the layer stack plus a gap are cut (:func:`wires_to_keep`); the
+layers thin under the wires that stay (:func:`~ivccommon.meshing.layers.grow_layers` with them as
+obstacles), and every wire is cut where its surface comes closer than the gap to the layers' top
+(:func:`filter_hole`); the cut ends are closed flat. What is cut away is reported
+(``filter_kept_share``): the flow sees the filter everywhere except within about a millimetre of
+the wall.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydantic import ValidationError
+from vtkmodules.vtkFiltersCore import vtkImplicitPolyDataDistance
+
+from ivccommon.devices.export import design_surface, moved_design, refined_design
+from ivccommon.devices.model import DeployedFilter, FilterDesign, describe_validation_error, wire_contacts
+from ivccommon.errors import InvalidInputError
+from ivccommon.meshing.layers import Obstacles, PrismLayers
+from ivccommon.schemas import RemeshParams
+from ivccommon.surface.mesh import SurfaceMesh, to_polydata
+from ivccommon.surface.remeshing import remesh_isotropic
+
+WIRE_CELLS_ACROSS = 4
+"""Cells across the thinnest wire's section."""
+DEPLOYED_JSON = "filter_deployed.json"
+MIN_PIECE_DIAMETERS = 4
+"""A piece of wire left by the cut shorter than this many wire diameters is dropped."""
+
+
+@dataclass(frozen=True, eq=False)
+class FilterHole:
+    """The filter's solid as the CFD mesh sees it (vessel frame, mm).
+
+    ``surface`` is closed and outward (out of the metal, into the blood), one patch ``filter``;
+    ``wire_length_mm`` the wires' centreline length and ``kept_length_mm`` what is left after the cut
+    at the layers; ``cut_members`` the members that lost some of their length.
+    """
+
+    surface: SurfaceMesh
+    cell_mm: float
+    wire_length_mm: float
+    kept_length_mm: float
+    cut_members: tuple[str, ...]
+
+    @property
+    def kept_share(self) -> float:
+        return self.kept_length_mm / self.wire_length_mm
+
+
+def load_deployed(path: str | Path) -> DeployedFilter:
+    """The deployed filter of a placement: ``filter_deployed.json``, or its ``.stl``/``.vtp`` beside it."""
+    path = Path(path)
+    if not path.is_file():
+        raise InvalidInputError(f"no deployed filter at {path}")
+    source = path if path.suffix.lower() == ".json" else path.with_name(DEPLOYED_JSON)
+    if not source.is_file():
+        raise InvalidInputError(
+            f"no deployed wire graph at {source.name}: the mesher sweeps the filter's wires again at its own "
+            f"resolution, so give the placement's {DEPLOYED_JSON} (or its filter_deployed.stl beside it)")
+    try:
+        return DeployedFilter.model_validate_json(source.read_bytes())
+    except ValidationError as exc:
+        raise InvalidInputError(f"{source.name} is not a deployed filter: {describe_validation_error(exc)}") from exc
+
+
+def wire_cell_mm(design: FilterDesign) -> float:
+    """The mesh size on the wires: a quarter of the thinnest section, mm."""
+    return min(m.section.size_mm for m in design.members) / WIRE_CELLS_ACROSS
+
+
+def _device_design(deployed: DeployedFilter, cell_mm: float) -> tuple[FilterDesign, np.ndarray, np.ndarray]:
+    """The deployed design in its device frame with a node every ``cell_mm``, and that frame (R, origin)."""
+    rotation, origin = deployed.device_frame()
+
+    def to_device(x) -> np.ndarray:
+        return (np.asarray(x, float) - origin) @ rotation
+
+    positions = {node: to_device(x) for node, x in deployed.node_positions_mm.items()}
+    parts = {name: (to_device(centre), np.asarray(axis, float) @ rotation)
+             for name, (centre, axis) in deployed.rigid_parts.items()}
+    return refined_design(moved_design(deployed.design, positions, rigid_parts=parts), cell_mm), rotation, origin
+
+
+def wire_samples(deployed: DeployedFilter, cell_mm: float) -> Obstacles:
+    """Centreline points every ``cell_mm`` of every member and rigid part (vessel frame)."""
+    design, rotation, origin = _device_design(deployed, cell_mm)
+    points, radii = [], []
+    for member in design.members:
+        points.append(design.points(member.nodes))
+        radii.append(np.full(len(member.nodes), member.section.size_mm / 2))
+    for part in design.rigid_parts:
+        count = max(2, math.ceil(part.length_mm / cell_mm) + 1)
+        along = np.linspace(-part.length_mm / 2, part.length_mm / 2, count)
+        points.append(np.asarray(part.center_mm, float) + along[:, None] * part.unit_axis)
+        radii.append(np.full(count, part.radius_mm))
+    return Obstacles(np.concatenate(points) @ rotation.T + origin, np.concatenate(radii))
+
+
+LumenDepth = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def lumen_depth(surface: SurfaceMesh) -> LumenDepth:
+    """A function of points (k, 3) giving their depth inside the closed ``surface`` (mm, negative outside) and
+    the nearest surface points (k, 3)."""
+    distance = vtkImplicitPolyDataDistance()
+    distance.SetInput(to_polydata(surface))
+    closest = [0.0, 0.0, 0.0]
+
+    def depth(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        points = np.asarray(points, float)
+        inside, nearest = np.empty(len(points)), np.empty((len(points), 3))
+        for i, p in enumerate(points):
+            inside[i] = -distance.EvaluateFunctionAndGetClosestPoint(p, closest)
+            nearest[i] = closest
+        return inside, nearest
+
+    return depth
+
+
+def room_above_layers(depth: LumenDepth, layers: PrismLayers) -> Callable[[np.ndarray], np.ndarray]:
+    """A function of points (k, 3) giving their distance above the layers' top, mm: the depth inside the
+    lumen less the stack thickness at the nearest wall point (negative in the layers or outside)."""
+    from scipy.spatial import cKDTree
+
+    wall_points = cKDTree(layers.points_mm[0])
+
+    def room(points: np.ndarray) -> np.ndarray:
+        inside, nearest = depth(points)
+        _, vertex = wall_points.query(nearest)
+        return inside - layers.thickness_mm[vertex]
+
+    return room
+
+
+def wires_to_keep(deployed: DeployedFilter, depth: LumenDepth, *, cell_mm: float, min_gap_mm: float) -> Obstacles:
+    """Samples (every ``cell_mm``) of the wires whose surface is at least ``min_gap_mm`` from the wall: the wires
+    the layers thin under (nearer the wall a wire is cut anyway, and thinning there would gain nothing).
+
+    Raises InvalidInputError when the filter's wires pass through each other, or its apex or most of its
+    wires lie outside the lumen.
+    """
+    crossings = wire_contacts(moved_design(deployed.design, deployed.node_positions_mm))
+    if crossings:
+        raise InvalidInputError(f"the deployed filter intersects itself ({len(crossings)} places; "
+                                f"{crossings[0]}): its solid has no valid surface to mesh around")
+    apex = np.asarray(deployed.node_positions_mm[deployed.design.apex], float)
+    apex_depth = float(depth(apex[None])[0][0])
+    if apex_depth < 0:
+        raise InvalidInputError(f"the filter's apex lies {-apex_depth:.1f} mm outside the vessel: place the filter "
+                                "in this vessel (and in its frame)")
+    samples = wire_samples(deployed, cell_mm)
+    inside, _ = depth(samples.points_mm)
+    outside = float(np.mean(inside < 0))
+    if outside > 0.5:
+        raise InvalidInputError(f"{outside:.0%} of the filter's wires lie outside the vessel: the filter does not "
+                                "belong to this vessel (or to this frame)")
+    keep = inside - samples.radius_mm >= min_gap_mm
+    return Obstacles(samples.points_mm[keep], samples.radius_mm[keep])
+
+
+def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarray], *, gap_mm: float,
+                cell_mm: float) -> FilterHole:
+    """Sweep the deployed wires at ``cell_mm``, cut where their surface comes within ``gap_mm`` of the
+    layers' top (``room``, see :func:`room_above_layers`), even the surface out, move it to the vessel.
+    Check the filter first with :func:`wires_to_keep`."""
+    design, rotation, origin = _device_design(deployed, cell_mm)
+    members, cut, total, kept = [], [], 0.0, 0.0
+    for member in design.members:
+        points = design.points(member.nodes)
+        steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        member_room = room(points @ rotation.T + origin) - member.section.size_mm / 2
+        keep = member_room >= gap_mm
+        total += steps.sum()
+        runs = _runs(keep)
+        if len(runs) != 1 or runs[0] != (0, len(keep)):
+            cut.append(member.name)
+        for index, (first, last) in enumerate(runs):
+            if steps[first:last - 1].sum() < MIN_PIECE_DIAMETERS * member.section.size_mm:
+                continue
+            kept += steps[first:last - 1].sum()
+            members.append(member.model_copy(update={"name": f"{member.name}-{index}" if len(runs) > 1 else
+                                                     member.name, "nodes": member.nodes[first:last]}))
+    parts = [part for part in design.rigid_parts
+             if room((np.asarray(part.center_mm, float) @ rotation.T + origin)[None])[0] - part.radius_mm >= gap_mm]
+    trimmed = design.model_copy(update={"members": members, "rigid_parts": parts})
+    largest = max(m.section.size_mm for m in design.members)
+    sides = min(64, max(8, math.ceil(math.pi * largest / cell_mm)))
+    swept = design_surface(trimmed, segments=sides, simplify_mm=None)
+    even = remesh_isotropic(swept, RemeshParams(target_edge_mm=max(cell_mm, 0.051), iterations=5,
+                                                feature_angle_deg=60.0))
+    surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
+    return FilterHole(surface, cell_mm, float(total), float(kept), tuple(cut))
+
+
+def _runs(keep: np.ndarray) -> list[tuple[int, int]]:
+    """(first, end) index ranges of the consecutive true values."""
+    edges = np.diff(np.concatenate([[0], keep.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True))

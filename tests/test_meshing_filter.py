@@ -1,0 +1,134 @@
+"""The CFD volume mesh around a deployed filter: a G2 Express-like filter placed in a 20 mm tube (real placement,
+Gmsh and OpenFOAM)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ivccommon.devices import catalog_design
+from ivccommon.errors import InvalidInputError
+from ivccommon.meshing import build_volume_mesh
+from ivccommon.meshing.filter import lumen_depth
+from ivccommon.meshing.layers import MIN_THICKNESS_SHARE
+from ivccommon.placement.deploy import place_filter, write_placement
+from ivccommon.placement.site import PlacementSite
+from ivccommon.schemas import MeshParams, PlacementParams, VesselWallParams
+from ivccommon.surface.extraction import signed_volume_mm3
+from ivccommon.surface.mesh import read_surface
+from ivccommon.surface.primitives import capped_tube
+from tests.test_meshing import boundary_types, cell_volumes_mm3
+
+WIRE_MM = 0.41  # the g2x-like wire
+
+
+@pytest.fixture(scope="module")
+def placed(tmp_path_factory):
+    """The filter centred in a rigid 20 mm tube, written as a placement directory."""
+    out = tmp_path_factory.mktemp("placement")
+    site = PlacementSite(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]))
+    params = PlacementParams(wall=VesselWallParams(deformable=False))
+    placement = place_filter(capped_tube(10.0), catalog_design("g2x-like"), site, params)
+    write_placement(placement, out)
+    return placement, out
+
+
+@pytest.fixture(scope="module")
+def meshed(placed, tmp_path_factory):
+    placement, _ = placed
+    out = tmp_path_factory.mktemp("mesh_with_filter")
+    return build_volume_mesh(placement.vessel_surface, out, deployed=placement.deployed), out
+
+
+def test_the_mesh_around_the_filter_passes_checkmesh_with_a_wall_typed_filter_patch(meshed):
+    report, out = meshed
+    assert report.checkmesh_ok, (out / "log.checkMesh").read_text()[-3000:]
+    assert report.min_volume_mm3 > 0
+    assert report.patches["filter"] > 10_000
+    assert boundary_types(out) == {"wall": "wall", "filter": "wall", "inlet": "patch", "outlet": "patch"}
+    written = json.loads((out / "mesh.json").read_text())
+    assert written["filter"] == "g2x-like" and written["patches"]["filter"] == report.patches["filter"]
+
+
+def test_the_cells_fill_the_lumen_less_the_filter(meshed, placed):
+    """Every cell is valid and together they fill the vessel minus the meshed wires' solid (relative 1e-6)."""
+    _, out = meshed
+    volumes = cell_volumes_mm3(out / "mesh.vtu")
+    assert volumes.min() > 0
+    vessel = signed_volume_mm3(placed[0].vessel_surface.vertices_mm, placed[0].vessel_surface.faces)
+    filter_solid = read_surface(out / "filter_meshed.vtp")
+    wires = signed_volume_mm3(filter_solid.vertices_mm, filter_solid.faces)
+    assert wires > 10.0  # mm³: about 0.8 of 480 mm of 0.41 mm wire plus the sleeve
+    assert volumes.sum() == pytest.approx(vessel - wires, rel=1e-6)
+
+
+def test_four_cells_across_every_wire(meshed):
+    """The wire surface is made of triangles a quarter of the wire thick (±20 %)."""
+    report, out = meshed
+    wires = read_surface(out / "filter_meshed.vtp")
+    triangles = wires.vertices_mm[wires.faces]
+    edges = np.linalg.norm(triangles - np.roll(triangles, 1, axis=1), axis=2)
+    assert report.filter_cell_mm == pytest.approx(WIRE_MM / 4)
+    assert np.median(edges) == pytest.approx(WIRE_MM / 4, rel=0.2)
+
+
+def test_layers_thin_under_the_wires_and_still_cover_the_wall(meshed, placed):
+    """The first layer is 0.05 mm ± 10 % on average and full over ≥ 95 % of the wall, thinned (never below
+    its minimum share) where wires come near; the wires that stay keep the gap above the thinnest stack."""
+    report, out = meshed
+    assert report.layer_coverage >= 0.95
+    assert report.first_layer_mm_measured == pytest.approx(0.05, rel=0.1)
+    low, high = report.first_layer_mm_range
+    assert low < 0.8 * 0.05 and low >= MIN_THICKNESS_SHARE * 0.05 * 0.99 and high == pytest.approx(0.05, rel=1e-3)
+    depth, _ = lumen_depth(placed[0].vessel_surface)(read_surface(out / "filter_meshed.vtp").vertices_mm)
+    assert depth.min() >= MIN_THICKNESS_SHARE * MeshParams().layer_stack_mm + 0.9 * report.filter_gap_mm
+
+
+def test_wires_on_the_wall_are_cut_and_reported(meshed):
+    """The legs and arms pressing on the wall lose their ends; what remains is reported and warned about."""
+    report, _ = meshed
+    assert 0.5 < report.filter_kept_share < 1.0
+    assert {f"leg{k}" for k in range(1, 7)} <= set(report.filter_cut_members)
+    assert report.filter_wire_length_mm == pytest.approx(480, rel=0.1)  # the design's wires, deployed
+    assert any("of the filter's wire length is meshed" in w for w in report.warnings) == (report.filter_kept_share
+                                                                                          < 0.9)
+
+
+def _shifted(deployed, offset):
+    offset = np.asarray(offset, float)
+    return deployed.model_copy(update={
+        "apex_mm": tuple(np.asarray(deployed.apex_mm) + offset),
+        "node_positions_mm": {k: tuple(np.asarray(v) + offset) for k, v in deployed.node_positions_mm.items()},
+        "rigid_parts": {k: (tuple(np.asarray(c) + offset), a) for k, (c, a) in deployed.rigid_parts.items()}})
+
+
+def test_a_filter_outside_the_vessel_is_refused(placed, tmp_path):
+    placement, _ = placed
+    with pytest.raises(InvalidInputError, match="outside the vessel"):
+        build_volume_mesh(placement.vessel_surface, tmp_path, deployed=_shifted(placement.deployed, (30.0, 0, 0)))
+
+
+def test_a_filter_whose_wires_cross_is_refused(placed, tmp_path):
+    placement, _ = placed
+    deployed = placement.deployed
+    positions = dict(deployed.node_positions_mm)
+    positions["leg1-08"] = positions["leg2-08"]  # leg 1 bent through leg 2
+    crossed = deployed.model_copy(update={"node_positions_mm": positions})
+    with pytest.raises(InvalidInputError, match="intersects itself"):
+        build_volume_mesh(placement.vessel_surface, tmp_path, deployed=crossed)
+
+
+def test_the_cli_takes_the_placement_directory_and_refuses_a_filter_without_its_wires(placed, tmp_path):
+    _, directory = placed
+    vessel = directory / "vessel_deformed.vtp"
+    stray = tmp_path / "filter.stl"
+    stray.write_bytes((directory / "filter_deployed.stl").read_bytes())
+    done = subprocess.run([sys.executable, "-m", "ivccommon.cli", "mesh", str(vessel), "--filter-deployed",
+                           str(stray), "--out", str(tmp_path / "m")], capture_output=True, text=True)
+    assert done.returncode == 2 and "filter_deployed.json" in done.stderr
+    placed_json = json.loads((directory / "filter_deployed.json").read_text())
+    assert placed_json["design"]["name"] == "g2x-like" and len(placed_json["node_positions_mm"]) > 100
