@@ -1,6 +1,7 @@
-"""Volume meshes of every phantom anatomy (no filter), and the time and memory of larger meshes.
+"""Volume meshes of every phantom anatomy, with or without a deployed filter, and the time and memory of
+larger meshes.
 
-    .venv/bin/python benchmarks/volume_mesh.py [--anatomies idealized,...] [--sizes 1.0,0.6]
+    .venv/bin/python benchmarks/volume_mesh.py [--anatomies idealized,...] [--sizes 1.0,0.6] [--filter NAME]
 
 For each anatomy, the flow-ready surface of the truth label (default surface parameters) is meshed
 with default settings (10 layers, 0.05 mm, growth 1.1) at ``--sizes`` (global cell size, mm), each
@@ -9,6 +10,11 @@ verdict, first-layer height, layer coverage, quality maxima, time by step. The r
 same run is Gmsh alone meshing the same surface with tetrahedra of the same size and no layers
 (ratio = ours / Gmsh). Goal: a 1 M-cell mesh with layers in under 2 minutes on 2 cores. Results go
 to benchmarks/results/volume_mesh.json.
+
+With ``--filter NAME`` the catalog design is first placed at the default site (apex 2 mm below the
+lowest renal vein) against a rigid wall (the elastic wall does not yet converge in every anatomy,
+issue 6) and the lumen is meshed around it; results go to volume_mesh_filter.json, with the
+placement's time, tilt and penetration and the share of the wires kept in the mesh.
 """
 
 from __future__ import annotations
@@ -28,8 +34,8 @@ from _common import machine, save  # noqa: E402
 GOAL_SECONDS = 120.0
 
 
-def one_case(anatomy: str, size_mm: float) -> dict:
-    """Mesh one anatomy at one size in this process; figures and peak memory."""
+def one_case(anatomy: str, size_mm: float, filter_name: str | None = None) -> dict:
+    """Mesh one anatomy at one size (around ``filter_name`` placed in it) in this process; figures, peak memory."""
     import gmsh
 
     from ivccommon.imaging.phantom import make_phantom
@@ -41,9 +47,12 @@ def one_case(anatomy: str, size_mm: float) -> dict:
 
     surface = build_surface(make_phantom(anatomy).truth, SurfaceParams()).surface
     params = MeshParams(size_mm=size_mm)
+    deployed, placed = None, {}
+    if filter_name:
+        deployed, placed = _placed(anatomy, surface, filter_name)
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        report = build_volume_mesh(surface, Path(out), params)
+        report = build_volume_mesh(surface, Path(out), params, deployed=deployed)
         ours = time.perf_counter() - start
     wall = remesh_isotropic(surface, RemeshParams(target_edge_mm=size_mm))
     start = time.perf_counter()
@@ -70,28 +79,55 @@ def one_case(anatomy: str, size_mm: float) -> dict:
         "ratio_to_gmsh": round(ours / reference, 2), "cells_per_s": int(report.cells.total / ours),
         "goal_met": bool(ours * 1e6 / report.cells.total < GOAL_SECONDS),  # time scaled to 1 M cells
         "surface_triangles": int(len(surface.faces)),
+        **placed,
+        **({"filter": filter_name, "filter_kept_share": report.filter_kept_share,
+            "filter_patch_faces": report.patches["filter"], "warnings": report.warnings} if filter_name else {}),
     }
+
+
+def _placed(anatomy: str, surface, filter_name: str) -> tuple:
+    """``filter_name`` placed at the default site against the rigid wall: the deployed filter and its figures."""
+    from ivccommon.devices import catalog_design
+    from ivccommon.imaging.phantom import make_phantom
+    from ivccommon.placement.deploy import place_filter
+    from ivccommon.placement.site import placement_site
+    from ivccommon.schemas import PlacementParams, VesselWallParams
+    from ivccommon.surface.centerline import compute_centerline
+
+    params = PlacementParams(wall=VesselWallParams(deformable=False))
+    site = placement_site(compute_centerline(make_phantom(anatomy).truth), params)
+    start = time.perf_counter()
+    placement = place_filter(surface, catalog_design(filter_name), site, params)
+    result = placement.result
+    return placement.deployed, {"placement_s": round(time.perf_counter() - start, 1), "tilt_deg": result.tilt_deg,
+                                "max_wall_penetration_mm": result.max_wall_penetration_mm,
+                                "legs_in_contact": result.legs_in_contact, "wall": "rigid"}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--anatomies", default="idealized,left-sided,duplicated,retroaortic,circumaortic")
     parser.add_argument("--sizes", default="1.0")
+    parser.add_argument("--filter", help="mesh around this catalog design placed in each anatomy")
     parser.add_argument("--one", nargs=2, metavar=("ANATOMY", "SIZE"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(one_case(args.one[0], float(args.one[1]))))
+        print(json.dumps(one_case(args.one[0], float(args.one[1]), args.filter)))
         return
     results = []
     for anatomy in args.anatomies.split(","):
         for size in args.sizes.split(","):
-            done = subprocess.run([sys.executable, __file__, "--one", anatomy, size], capture_output=True, text=True)
+            command = [sys.executable, __file__, "--one", anatomy, size] + (["--filter", args.filter] if args.filter
+                                                                           else [])
+            done = subprocess.run(command, capture_output=True, text=True)
             if done.returncode != 0:
                 results.append({"anatomy": anatomy, "size_mm": float(size), "error": done.stderr.strip()[-500:]})
             else:
                 results.append(json.loads(done.stdout.strip().splitlines()[-1]))
             print(json.dumps(results[-1]), flush=True)
-    path = save("volume_mesh", {"machine": machine(), "goal_s_per_million_cells": GOAL_SECONDS, "cases": results})
+    path = save("volume_mesh_filter" if args.filter else "volume_mesh",
+                {"machine": machine(), "goal_s_per_million_cells": GOAL_SECONDS, "filter": args.filter,
+                 "cases": results})
     print(path)
 
 

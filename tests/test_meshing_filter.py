@@ -118,7 +118,7 @@ def test_a_filter_whose_wires_cross_is_refused(placed, tmp_path):
     positions = dict(deployed.node_positions_mm)
     positions["leg1-08"] = positions["leg2-08"]  # leg 1 bent through leg 2
     crossed = deployed.model_copy(update={"node_positions_mm": positions})
-    with pytest.raises(InvalidInputError, match="intersects itself"):
+    with pytest.raises(InvalidInputError, match="intersects itself: leg1 runs through leg2"):
         build_volume_mesh(placement.vessel_surface, tmp_path, deployed=crossed)
 
 

@@ -14,6 +14,7 @@ from services.common.settings import Settings
 
 STAGE_TASKS = {
     "segment": "ivc.segment", "centerline": "ivc.centerline", "surface": "ivc.surface", "place": "ivc.place",
+    "mesh": "ivc.mesh",
 }
 """Celery task name of each pipeline stage."""
 

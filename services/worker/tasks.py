@@ -8,6 +8,7 @@ the job as ``failed`` with the stage's message; nothing a user sends can crash t
 from __future__ import annotations
 
 import logging
+import shutil
 import tempfile
 import time
 from collections.abc import Callable
@@ -216,10 +217,14 @@ def _surface(context: StageContext) -> None:
     context.save(picture, kind="figure", media_type="image/png", parameters=parameters)
 
 
+def _placement_request(context: StageContext) -> PlacementRequest:
+    return PlacementRequest.model_validate({k: v for k, v in context.request.items() if k != "design"})
+
+
 def _place(context: StageContext) -> None:
     from ivccommon.placement.deploy import write_placement
 
-    request = PlacementRequest.model_validate({k: v for k, v in context.request.items() if k != "design"})
+    request = _placement_request(context)
     design = design_from_dict(context.request["design"], source=request.filter)
     source = request.segmentation_job_id
     vessel = read_surface(context.artifact_file("surface", job_id=source, suffix=".vtp"))
@@ -238,7 +243,35 @@ PLACEMENT_ARTIFACTS = {
     "placement.json": ("placement", "application/json"),
     "filter_deployed.vtp": ("filter-deployed", "application/vnd.vtk.vtp+xml"),
     "filter_deployed.stl": ("filter-deployed", "model/stl"),
+    "filter_deployed.json": ("filter-deployed", "application/json"),
     "vessel_deformed.vtp": ("vessel-deformed", "application/vnd.vtk.vtp+xml"),
+}
+
+
+def _mesh(context: StageContext) -> None:
+    from ivccommon.meshing import build_volume_mesh
+    from ivccommon.meshing.filter import load_deployed
+
+    params = _placement_request(context).mesh
+    vessel = read_surface(context.artifact_file("vessel-deformed"))
+    deployed = load_deployed(context.artifact_file("filter-deployed", suffix=".json"))
+    out = context.workdir / "mesh"
+    build_volume_mesh(vessel, out, params, deployed=deployed, progress=lambda f, m: context.progress(0.9 * f, m))
+    shutil.make_archive(str(out / "polyMesh"), "zip", root_dir=out, base_dir="polyMesh")
+    parameters = params.model_dump(mode="json")
+    for path in [out / name for name in MESH_ARTIFACTS if (out / name).is_file()]:
+        kind, media_type = MESH_ARTIFACTS[path.name]
+        context.save(path, kind=kind, media_type=media_type, parameters=parameters)
+
+
+MESH_ARTIFACTS = {
+    "mesh.json": ("mesh-report", "application/json"),
+    "mesh.vtu": ("mesh", "application/vnd.vtk.vtu+xml"),
+    "mesh.msh": ("mesh", "application/x-gmsh"),
+    "filter_meshed.vtp": ("filter-meshed", "application/vnd.vtk.vtp+xml"),
+    "log.checkMesh": ("mesh-log", "text/plain"),
+    "polyMesh.zip": ("mesh-openfoam", "application/zip"),
+    "mesh.png": ("figure", "image/png"),
 }
 
 
@@ -260,3 +293,8 @@ def surface_task(job_id: str) -> None:
 @celery.task(name=STAGE_TASKS["place"])
 def place_task(job_id: str) -> None:
     run_stage(job_id, "place", _place)
+
+
+@celery.task(name=STAGE_TASKS["mesh"])
+def mesh_task(job_id: str) -> None:
+    run_stage(job_id, "mesh", _mesh)

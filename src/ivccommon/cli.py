@@ -291,7 +291,8 @@ def _mesh(args: argparse.Namespace) -> None:
                   f"{report.layer_coverage:.1%} of the wall, checkMesh {'OK' if report.checkmesh_ok else 'FAILED'}")
     for warning in report.warnings:
         print(f"ivc: warning: {warning}", file=sys.stderr)
-    for name in ("polyMesh", "mesh.vtu", "mesh.msh", "mesh.json"):
+    for name in ("polyMesh", "mesh.vtu", "mesh.msh", "mesh.json", "mesh.png") + (
+            ("filter_meshed.vtp",) if deployed else ()):
         print(args.out / name)
 
 

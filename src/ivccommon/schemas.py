@@ -394,6 +394,8 @@ class PlacementRequest(BaseModel):
     segmentation_job_id: str = Field(description="a succeeded segmentation job of yours; its surface is the vessel")
     filter: str = Field(description="a catalog design or one of your own (see GET /v1/filters)")
     placement: PlacementParams = Field(default_factory=PlacementParams)
+    mesh: MeshParams = Field(default_factory=MeshParams,
+                             description="the CFD volume mesh of the deformed vessel around the deployed filter")
 
 
 class PlacementMemberResult(BaseModel):

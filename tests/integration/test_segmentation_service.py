@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import time
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -240,8 +241,9 @@ def test_a_cancelled_job_is_not_run(service, phantom_series):
     assert worker.poll() is None
 
 
-def test_a_filter_is_placed_in_the_segmented_vessel(service, database_url, phantom_series, tmp_path):
-    """POST /v1/placements on a finished segmentation: the placement stage runs in the worker process.
+def test_a_filter_is_placed_in_the_segmented_vessel_and_meshed_around(service, database_url, phantom_series,
+                                                                        tmp_path):
+    """POST /v1/placements on a finished segmentation: the placement and mesh stages run in the worker process.
 
     Once, on SQLite (the database is not what this tests), and on a rigid wall: a whole placement takes
     minutes on the CI machine; the elastic wall is tested in tests/test_placement.py.
@@ -260,7 +262,15 @@ def test_a_filter_is_placed_in_the_segmented_vessel(service, database_url, phant
     job = wait_for(client, response.json()["id"], worker, timeout_s=900)
     assert job["state"] == "succeeded", (job["error"], worker_log.read_text()[-3000:])
     artifacts = {a["filename"]: a for a in job["artifacts"]}
-    assert {"placement.json", "filter_deployed.vtp", "filter_deployed.stl", "vessel_deformed.vtp"} <= set(artifacts)
+    assert {"placement.json", "filter_deployed.vtp", "filter_deployed.stl", "filter_deployed.json",
+            "vessel_deformed.vtp", "mesh.json", "polyMesh.zip", "mesh.vtu", "mesh.msh", "filter_meshed.vtp",
+            "log.checkMesh", "mesh.png"} <= set(artifacts)
+    mesh = client.get(artifacts["mesh.json"]["url"], headers=auth()).json()
+    assert mesh["checkmesh_ok"] and mesh["patches"]["filter"] > 0 and mesh["filter"] == "g2x-like"
+    archive = tmp_path / "polyMesh.zip"
+    archive.write_bytes(client.get(artifacts["polyMesh.zip"]["url"], headers=auth()).content)
+    with zipfile.ZipFile(archive) as files:
+        assert {"polyMesh/boundary", "polyMesh/faces", "polyMesh/owner", "polyMesh/points"} <= set(files.namelist())
     result = client.get(artifacts["placement.json"]["url"], headers=auth()).json()
     assert result["max_wall_penetration_mm"] <= 0.05 and result["tilt_deg"] < 15.0
     legs = [m for m in result["members"] if m["kind"] == "leg"]

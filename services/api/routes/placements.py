@@ -14,16 +14,19 @@ from services.common.db import Artifact, Job, JobState, new_id
 
 router = APIRouter(prefix="/v1", tags=["placements"])
 
-PLACEMENT_STAGES = ["place"]
+PLACEMENT_STAGES = ["place", "mesh"]
 ERRORS = {code: {"model": ErrorPublic} for code in (401, 404, 409, 422, 503)}
 
 
 @router.post("/placements", status_code=status.HTTP_202_ACCEPTED, response_model=JobPublic, responses=ERRORS)
 def request_placement(body: PlacementRequest, request: Request, response: Response, session: SessionDep,
                       tenant: TenantDep) -> JobPublic:
-    """Queue the placement of ``filter`` in the surface of a segmentation job (crimp, release, contact, wall).
+    """Queue the placement of ``filter`` in the surface of a segmentation job (crimp, release, contact, wall),
+    then the CFD volume mesh of the deformed vessel around it (stage ``mesh``).
 
-    The job's artifacts are `placement.json`, `filter_deployed.vtp`/`.stl` and `vessel_deformed.vtp`.
+    The job's artifacts are `placement.json`, `filter_deployed.vtp`/`.stl`/`.json` and `vessel_deformed.vtp`,
+    then `mesh.json`, `polyMesh.zip` (OpenFOAM, m), `mesh.vtu` and `mesh.msh` (mm), `filter_meshed.vtp`,
+    `log.checkMesh` and `mesh.png`.
     """
     source = get_owned(session, Job, body.segmentation_job_id, tenant)
     if source.kind != "segmentation":

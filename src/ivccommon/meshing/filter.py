@@ -32,7 +32,7 @@ from pydantic import ValidationError
 from vtkmodules.vtkFiltersCore import vtkImplicitPolyDataDistance
 
 from ivccommon.devices.export import design_surface, moved_design, refined_design
-from ivccommon.devices.model import DeployedFilter, FilterDesign, describe_validation_error, wire_contacts
+from ivccommon.devices.model import DeployedFilter, FilterDesign, contact_pairs, describe_validation_error
 from ivccommon.errors import InvalidInputError
 from ivccommon.meshing.layers import Obstacles, PrismLayers
 from ivccommon.schemas import RemeshParams
@@ -42,6 +42,8 @@ from ivccommon.surface.remeshing import remesh_isotropic
 WIRE_CELLS_ACROSS = 4
 """Cells across the thinnest wire's section."""
 DEPLOYED_JSON = "filter_deployed.json"
+CROSSING_SHARE = 0.5
+"""Two wires whose centrelines come nearer than this share of the distance their sections need cross."""
 MIN_PIECE_DIAMETERS = 4
 """A piece of wire left by the cut shorter than this many wire diameters is dropped."""
 
@@ -155,14 +157,18 @@ def wires_to_keep(deployed: DeployedFilter, depth: LumenDepth, *, cell_mm: float
     """Samples (every ``cell_mm``) of the wires whose surface is at least ``min_gap_mm`` from the wall: the wires
     the layers thin under (nearer the wall a wire is cut anyway, and thinning there would gain nothing).
 
-    Raises InvalidInputError when the filter's wires pass through each other, or its apex or most of its
-    wires lie outside the lumen.
+    Raises InvalidInputError when the filter's wires pass through each other (wires that touch, nearer
+    than their sections allow by less than half, are merged by the sweep's union), or its apex or most of
+    its wires lie outside the lumen.
     """
-    crossings = wire_contacts(moved_design(deployed.design, deployed.node_positions_mm))
-    if crossings:
-        raise InvalidInputError(f"the deployed filter intersects itself ({len(crossings)} places; "
-                                f"{crossings[0]}): its solid has no valid surface to mesh around")
-    apex = np.asarray(deployed.node_positions_mm[deployed.design.apex], float)
+    design = deployed.design
+    for (a, b), (distance, need, where) in contact_pairs(moved_design(design, deployed.node_positions_mm)).items():
+        if distance < CROSSING_SHARE * need:
+            raise InvalidInputError(
+                f"the deployed filter intersects itself: {design.members[a].name} runs through "
+                f"{design.members[b].name} (centrelines {distance:.2f} mm apart, wires {need:.2f} mm thick) near "
+                f"[{where[0]:.1f}, {where[1]:.1f}, {where[2]:.1f}] mm; wires that only touch are merged")
+    apex = np.asarray(deployed.node_positions_mm[design.apex], float)
     apex_depth = float(depth(apex[None])[0][0])
     if apex_depth < 0:
         raise InvalidInputError(f"the filter's apex lies {-apex_depth:.1f} mm outside the vessel: place the filter "

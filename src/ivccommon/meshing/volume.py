@@ -33,6 +33,7 @@ from ivccommon.meshing.filter import (
 )
 from ivccommon.meshing.layers import grow_layers
 from ivccommon.openfoam import parse_checkmesh, run_tool, set_patch_types, write_minimal_system
+from ivccommon.report.figures import mesh_figure
 from ivccommon.schemas import MeshCellCounts, MeshParams, MeshReport, RemeshParams
 from ivccommon.surface.mesh import SurfaceMesh, write_surface
 from ivccommon.surface.reconstruction import is_closed_manifold
@@ -56,9 +57,9 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
     """Mesh the lumen of ``surface`` (less the ``deployed`` filter, in the same frame) into ``out_dir``.
 
     Writes ``polyMesh/`` (m), ``mesh.vtu`` and ``mesh.msh`` (MSH 4.1, mm), ``mesh.json`` and the
-    OpenFOAM logs ``log.gmshToFoam`` and ``log.checkMesh``, and with a filter ``filter_meshed.vtp``
-    (the wires as meshed). Raises InvalidInputError for an open surface, one without inlets and
-    outlets, or a filter outside it; MeshingError when Gmsh fails.
+    OpenFOAM logs ``log.gmshToFoam`` and ``log.checkMesh``, ``mesh.png`` (a cut through the mesh), and
+    with a filter ``filter_meshed.vtp`` (the wires as meshed). Raises InvalidInputError for an open
+    surface, one without inlets and outlets, or a filter outside it; MeshingError when Gmsh fails.
     """
     params = params or MeshParams()
     report = progress or (lambda fraction, message: None)
@@ -139,6 +140,11 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         warnings=warnings, timings_s=timings, **extra,
     )
     (out_dir / "mesh.json").write_text(json.dumps(result.model_dump(), indent=2))
+    report(0.95, "drawing the mesh")
+    mesh_figure(out_dir / "mesh.vtu", out_dir / "mesh.png",
+                point_mm=None if deployed is None else deployed.node_positions_mm[deployed.design.apex],
+                title=f"{result.cells.total:,} cells ({result.cells.prism:,} prisms in {params.layers} layers)"
+                + ("" if deployed is None else f" around {deployed.design.name}, {hole.kept_share:.0%} of its wires"))
     report(1.0, "mesh written")
     return result
 

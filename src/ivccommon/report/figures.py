@@ -5,6 +5,8 @@
 - :func:`surface_figure`: the surface from the front and from the patient's right, shaded, drawn
   as depth-sorted triangles (an orthographic painter's algorithm; VTK's renderer would need an
   OpenGL context, which servers and CI machines lack).
+- :func:`mesh_figure`: a CFD volume mesh cut by a coronal plane, whole and magnified at the filter
+  and at the wall, cells coloured by kind (prism layers, tetrahedra), holes where the wires are.
 
 Views follow the radiological convention: the patient's right is on the left of the picture.
 """
@@ -116,3 +118,58 @@ def _save(figure, path: str | Path) -> Path:
         if os.path.exists(temporary):
             os.unlink(temporary)
     return path
+
+
+def mesh_figure(vtu_path: str | Path, path: str | Path, *, point_mm=None, title: str = "") -> Path:
+    """Write a PNG of the volume mesh cut by the coronal plane through ``point_mm`` (default: the mesh's
+    centre): the whole cut, a 6 mm window around the point and a 2 mm window on the wall level with it."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkCommonDataModel import vtkPlane
+    from vtkmodules.vtkFiltersCore import vtkCutter
+    from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
+
+    reader = vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(vtu_path))
+    reader.Update()
+    grid = reader.GetOutput()
+    low, high = np.array(grid.GetBounds()[0::2]), np.array(grid.GetBounds()[1::2])
+    point = (low + high) / 2 if point_mm is None else np.asarray(point_mm, float)
+    plane = vtkPlane()
+    plane.SetOrigin(*point)
+    plane.SetNormal(0.0, 1.0, 0.0)
+    cutter = vtkCutter()
+    cutter.SetInputData(grid)
+    cutter.SetCutFunction(plane)
+    cutter.GenerateTrianglesOff()
+    cutter.Update()
+    cut = cutter.GetOutput()
+    xyz = vtk_to_numpy(cut.GetPoints().GetData())
+    offsets = vtk_to_numpy(cut.GetPolys().GetOffsetsArray())
+    connectivity = vtk_to_numpy(cut.GetPolys().GetConnectivityArray())
+    polygons = [xyz[connectivity[a:b]][:, [0, 2]] for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+    kind = vtk_to_numpy(cut.GetCellData().GetArray("cell_kind"))
+    colours = np.where(kind[:, None] == 0, [[0.95, 0.6, 0.3]], [[0.75, 0.85, 0.98]])
+    at_point = [p for p in polygons if abs(p[:, 1].mean() - point[2]) < 1.0]
+    wall_x = max(p[:, 0].max() for p in at_point) if at_point else high[0]
+    windows = (("coronal cut", None), ("at the filter (6 mm)", (point[0], point[2], 3.0)),
+               ("at the wall (2 mm)", (wall_x - 0.8, point[2], 1.0)))
+    figure, axes = plt.subplots(1, 3, figsize=(15, 6.5))
+    for axis, (name, window) in zip(axes, windows, strict=True):
+        axis.add_collection(PolyCollection(polygons, facecolors=colours, edgecolors="0.25",
+                                           linewidths=0.1 if window is None else 0.4))
+        if window is None:
+            axis.set_xlim(low[0] - 2, high[0] + 2)
+            axis.set_ylim(low[2] - 2, high[2] + 2)
+        else:
+            x, z, half = window
+            axis.set_xlim(x - half, x + half)
+            axis.set_ylim(z - half, z + half)
+        axis.set_aspect("equal")
+        axis.set_title(name)
+        axis.set_xlabel("x (mm)")
+    axes[0].set_ylabel("z (mm)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ((0.95, 0.6, 0.3), (0.75, 0.85, 0.98))]
+    figure.legend(handles, ["prism layers", "tetrahedra"], loc="lower center", ncol=2, fontsize=9)
+    figure.suptitle(title or "volume mesh")
+    figure.tight_layout(rect=(0, 0.05, 1, 1))
+    return _save(figure, path)
