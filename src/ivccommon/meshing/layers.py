@@ -40,6 +40,8 @@ VISIBILITY_MARGIN = 0.2
 VISIBILITY_PASSES = 50
 MIN_THICKNESS_SHARE = 0.1
 """The thinnest stack, as a share of the full stack (its layers keep their ratios)."""
+LAST_RESORT_SHARE = 0.03
+"""Thinner still, only where a prism would invert even at MIN_THICKNESS_SHARE (a tight bump of the wall)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,15 +170,16 @@ def _fitted_thickness(points: np.ndarray, direction: np.ndarray, faces: np.ndarr
     if room is not None:
         thickness = np.minimum(thickness, room)
     thickness = np.maximum(thickness, MIN_THICKNESS_SHARE * full)
-    for _ in range(20):
-        thickness = _limit_slope(thickness, points, edges)
-        bad = _inverted_prisms(points, direction, thickness, faces)
-        if not bad.any():
-            break
-        culprits = np.unique(faces[bad])
-        if np.all(thickness[culprits] <= MIN_THICKNESS_SHARE * full * 1.0001):
-            break
-        thickness[culprits] = np.maximum(0.5 * thickness[culprits], MIN_THICKNESS_SHARE * full)
+    for floor in (MIN_THICKNESS_SHARE * full, LAST_RESORT_SHARE * full):
+        for _ in range(20):
+            thickness = _limit_slope(thickness, points, edges)
+            bad = _inverted_prisms(points, direction, thickness, faces)
+            if not bad.any():
+                return thickness, bad
+            culprits = np.unique(faces[bad])
+            if np.all(thickness[culprits] <= floor * 1.0001):
+                break
+            thickness[culprits] = np.maximum(0.5 * thickness[culprits], floor)
     return thickness, _inverted_prisms(points, direction, thickness, faces)
 
 
@@ -249,7 +252,28 @@ def _visible(direction: np.ndarray, normal: np.ndarray, faces: np.ndarray, fixed
         np.add.at(push, faces[rows, corners], normal[rows])
         direction -= 0.5 * push
         direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    failing = np.einsum("fcj,fj->fc", direction[faces], normal) > -VISIBILITY_MARGIN
+    failing &= ~np.isin(faces, list(fixed))
+    for vertex in np.unique(faces[failing]):
+        best = _most_visible(-normal[(faces == vertex).any(axis=1)])
+        if best is not None:
+            direction[vertex] = best
     return direction
+
+
+def _most_visible(inward: np.ndarray) -> np.ndarray | None:
+    """The unit direction that makes the largest smallest cosine with the ``inward`` normals (k, 3) of the faces
+    around a vertex (a small linear programme), or None when none makes a positive one (a fold)."""
+    from scipy.optimize import linprog
+
+    # maximise t subject to inward · d >= t, -1 <= d <= 1
+    count = len(inward)
+    solved = linprog(c=[0, 0, 0, -1], A_ub=np.hstack([-inward, np.ones((count, 1))]), b_ub=np.zeros(count),
+                     bounds=[(-1, 1)] * 3 + [(None, 1)], method="highs")
+    if not solved.success or solved.x[3] <= 1e-6:
+        return None
+    direction = solved.x[:3]
+    return direction / np.linalg.norm(direction)
 
 
 def _limit_slope(thickness: np.ndarray, points: np.ndarray, edges: np.ndarray) -> np.ndarray:
