@@ -121,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     from ivccommon.schemas import (
         CappingParams,
         CenterlineParams,
+        CfdParams,
         GradientGrowingParams,
         LevelSetParams,
         MeshParams,
@@ -216,6 +217,17 @@ def build_parser() -> argparse.ArgumentParser:
                       "filter_deployed.json: mesh around its wires (patch 'filter')")
     mesh.add_argument("--out", type=Path, required=True, metavar="MESH_DIR", help="output directory")
     add_model_options(mesh, MeshParams)
+
+    cfd = commands.add_parser(
+        "cfd", help="steady laminar blood flow in a volume mesh with OpenFOAM (simpleFoam)",
+        description="Solve steady laminar flow in MESH_DIR (from `ivc mesh`). Writes RESULT_DIR/metrics.json "
+        "(pressure drop, flux balance, velocities, stagnation behind the filter, recirculation, wall shear), "
+        "flow.vtu, wall_shear_<patch>.vtp, residuals.json and the OpenFOAM logs.")
+    cfd.add_argument("mesh_dir", type=Path, help="a mesh directory with polyMesh/ (and mesh.json)")
+    cfd.add_argument("--out", type=Path, required=True, metavar="RESULT_DIR", help="output directory")
+    cfd.add_argument("--flow", action="append", default=[], metavar="PATCH=L_PER_MIN",
+                     help="flow into an inlet patch, L/min (repeat; default by name: renal 0.75, iliac 0.6, other 1.2)")
+    add_model_options(cfd, CfdParams)
     return parser
 
 
@@ -225,7 +237,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         handlers = {"phantom": _phantom, "segment": _segment, "surface": _surface, "centerline": _centerline,
                     "demo": _demo, "filters": _filters, "place": _place,
-                    "mesh": _mesh}
+                    "mesh": _mesh, "cfd": _cfd}
         handler = handlers[args.command]
         handler(args)
     except IvcError as error:
@@ -293,6 +305,29 @@ def _mesh(args: argparse.Namespace) -> None:
         print(f"ivc: warning: {warning}", file=sys.stderr)
     for name in ("polyMesh", "mesh.vtu", "mesh.msh", "mesh.json", "mesh.png") + (
             ("filter_meshed.vtp",) if deployed else ()):
+        print(args.out / name)
+
+
+def _cfd(args: argparse.Namespace) -> None:
+    from ivccommon.cfd import run_cfd
+    from ivccommon.schemas import CfdParams
+
+    flows = {}
+    for item in args.flow:
+        name, _, value = item.partition("=")
+        try:
+            flows[name.strip()] = float(value)
+        except ValueError:
+            raise InvalidInputError(f"--flow takes PATCH=L_PER_MIN, got {item!r}") from None
+    params = model_from_options(CfdParams, args)
+    params = params.model_copy(update={"inlet_flows_l_min": flows})
+    progress = Progress("cfd")
+    metrics = run_cfd(args.mesh_dir, args.out, params, progress=progress)
+    progress.done(f"{'converged' if metrics.converged else 'NOT converged'} in {metrics.iterations} iterations, "
+                  f"pressure drop {metrics.pressure_drop_pa:.2f} Pa, flux balance {metrics.flux_balance_error:.1e}")
+    for warning in metrics.warnings:
+        print(f"ivc: warning: {warning}", file=sys.stderr)
+    for name in ("metrics.json", "flow.vtu", "residuals.json"):
         print(args.out / name)
 
 

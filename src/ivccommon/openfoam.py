@@ -11,7 +11,11 @@ import os
 import re
 import shutil
 import subprocess
+import time
+from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 from ivccommon.errors import IvcError
 
@@ -57,6 +61,62 @@ def run_tool(tool: str, case: Path, *args: str, timeout_s: float = 3600) -> str:
         tail = "\n".join(output.strip().splitlines()[-12:])
         raise FoamError(f"{tool} failed (exit {done.returncode}); end of {log.name}:\n{tail}")
     return output
+
+
+def stream_tool(command: list[str], case: Path, log_name: str, on_line: Callable[[str], None], *,
+                timeout_s: float = 6 * 3600) -> str:
+    """Run ``command`` (a tool and its arguments, ``-case`` added) with its output going line by line to
+    ``on_line`` and to ``CASE/log.<log_name>``; returns the output, raises FoamError as :func:`run_tool`."""
+    log = case / f"log.{log_name}"
+    deadline = time.monotonic() + timeout_s
+    lines = []
+    with log.open("w") as sink, subprocess.Popen([*command, "-case", str(case)], env=foam_environment(),
+                                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                                  bufsize=1) as process:
+        try:
+            for line in process.stdout:
+                sink.write(line)
+                lines.append(line)
+                on_line(line)
+                if time.monotonic() > deadline:
+                    raise FoamError(f"{command[0]} did not finish within {timeout_s:.0f} s")
+        except BaseException:
+            process.kill()
+            raise
+        code = process.wait()
+    output = "".join(lines)
+    if code != 0 or "FOAM FATAL" in output:
+        tail = "".join(lines[-12:]).strip()
+        raise FoamError(f"{' '.join(command[:3])} failed (exit {code}); end of {log.name}:\n{tail}")
+    return output
+
+
+def read_field(path: Path) -> tuple[np.ndarray | None, dict[str, np.ndarray | None]]:
+    """An ASCII volField's internal values ((n,) or (n, 3); None if uniform) and its patches' values."""
+    text = path.read_text()
+    start = text.index("internalField")
+    boundary_at = text.find("boundaryField", start)
+    internal = _values(text[start:boundary_at])
+    patches: dict[str, np.ndarray | None] = {}
+    for match in re.finditer(r"\n    (\w+)\n    \{(.*?)\n    \}", text[boundary_at:], re.S):
+        body = match.group(2)
+        value = body.find("value")
+        patches[match.group(1)] = _values(body[value:]) if value >= 0 else None
+    return internal, patches
+
+
+def _values(text: str) -> np.ndarray | None:
+    """The list after ``nonuniform List<scalar|vector> N (`` in ``text``; None for a uniform value."""
+    match = re.search(r"nonuniform\s+List<(scalar|vector)>\s*(\d+)\s*\(", text)
+    if match is None:
+        return None
+    kind, count = match.group(1), int(match.group(2))
+    end = text.index("\n)", match.end()) if kind == "vector" else text.index(")", match.end())
+    body = text[match.end():end]
+    if kind == "vector":
+        body = body.replace("(", " ").replace(")", " ")
+    values = np.array(body.split(), dtype=float)
+    return values.reshape(count, 3) if kind == "vector" else values.reshape(count)
 
 
 def write_minimal_system(case: Path) -> None:

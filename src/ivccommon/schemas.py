@@ -386,6 +386,64 @@ class MeshReport(BaseModel):
     timings_s: dict[str, float] = Field(default_factory=dict)
 
 
+class CarreauParams(BaseModel):
+    """Bird–Carreau blood (Cho & Kensey 1991, kinematic at 1060 kg/m³):
+    nu = nuInf + (nu0 - nuInf) (1 + (k γ̇)²)^((n - 1) / 2)."""
+
+    nu0_m2_s: float = Field(5.28e-5, gt=0, description="zero-shear kinematic viscosity, m²/s")
+    nu_inf_m2_s: float = Field(3.25e-6, gt=0, description="infinite-shear kinematic viscosity, m²/s")
+    k_s: float = Field(3.313, gt=0, description="relaxation time, s")
+    n: float = Field(0.3568, gt=0, le=1, description="power-law index")
+
+
+class CfdParams(BaseModel):
+    """Steady laminar incompressible flow with OpenFOAM's simpleFoam (SI units inside the case)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    viscosity_model: Literal["newtonian", "carreau"] = "newtonian"
+    nu_m2_s: float = Field(4.4e-6, gt=0, le=1e-3, description="Newtonian kinematic viscosity, m²/s")
+    carreau: CarreauParams = Field(default_factory=CarreauParams)
+    density_kg_m3: float = Field(1060.0, gt=0, description="blood density (pressures and stresses in Pa), kg/m³")
+    inlet_flows_l_min: dict[str, float] = Field(
+        default_factory=dict, description="inlet patch -> flow rate, L/min; inlets not given get the default "
+        "for their name (renal 0.75, iliac 0.6, any other inlet 1.2)")
+    residual: float = Field(1e-4, gt=0, le=1e-2, description="initial residual of p and U to stop at")
+    max_iterations: int = Field(3000, ge=10, le=100000)
+    cores: int = Field(1, ge=1, le=256, description="MPI processes (decomposePar and mpirun when > 1)")
+
+
+class WallShear(BaseModel):
+    mean: float | None = Field(description="area-weighted mean wall shear stress magnitude, Pa")
+    max: float | None = Field(description="largest wall shear stress magnitude, Pa")
+
+
+class CfdMetrics(BaseModel):
+    """What ``metrics.json`` records about a flow solution (SI units, lengths in mm)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    converged: bool = Field(description="the residuals fell below the target and the pressure drop levelled off")
+    iterations: int
+    final_residuals: dict[str, float]
+    pressure_drop_pa: float = Field(description="area-averaged pressure, flow-weighted over the inlets, less the "
+                                    "outlets', Pa")
+    flux_balance_error: float = Field(description="|inflow - outflow| / inflow")
+    max_velocity_m_s: float
+    mean_outlet_velocity_m_s: float
+    stagnation_length_mm: float | None = Field(description="downstream of the filter's apex along its axis: length "
+                                               "where |u| < 10 % of the mean outlet velocity; None without a filter")
+    recirculation_volume_mm3: float = Field(description="volume of the cells whose velocity opposes the potential "
+                                            "flow's there")
+    wss_pa: dict[str, WallShear] = Field(description="wall patch (vessel, filter) -> wall shear statistics")
+    inlet_flows_l_min: dict[str, float]
+    viscosity_model: str
+    cores: int
+    wall_time_s: float
+    core_hours: float
+    warnings: list[str] = Field(default_factory=list)
+
+
 class PlacementRequest(BaseModel):
     """Place a filter in the vessel of a finished segmentation job."""
 

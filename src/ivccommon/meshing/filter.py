@@ -54,7 +54,8 @@ class FilterHole:
 
     ``surface`` is closed and outward (out of the metal, into the blood), one patch ``filter``;
     ``wire_length_mm`` the wires' centreline length and ``kept_length_mm`` what is left after the cut
-    at the layers; ``cut_members`` the members that lost some of their length.
+    at the layers; ``cut_members`` the members that lost some of their length; ``length_mm`` and
+    ``radius_mm`` the deployed extent along and around the device axis (before the cut).
     """
 
     surface: SurfaceMesh
@@ -62,6 +63,8 @@ class FilterHole:
     wire_length_mm: float
     kept_length_mm: float
     cut_members: tuple[str, ...]
+    length_mm: float
+    radius_mm: float
 
     @property
     def kept_share(self) -> float:
@@ -214,7 +217,9 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     even = remesh_isotropic(swept, RemeshParams(target_edge_mm=max(cell_mm, 0.051), iterations=5,
                                                 feature_angle_deg=60.0))
     surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
-    return FilterHole(surface, cell_mm, float(total), float(kept), tuple(cut))
+    nodes = np.array(list(design.nodes.values()))  # device frame: z along the axis from the apex
+    return FilterHole(surface, cell_mm, float(total), float(kept), tuple(cut), float(np.ptp(nodes[:, 2])),
+                      float(np.hypot(nodes[:, 0], nodes[:, 1]).max()))
 
 
 def _runs(keep: np.ndarray) -> list[tuple[int, int]]:

@@ -117,7 +117,11 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
         warnings.append(f"boundary layers cover {coverage:.1%} of the wall at full height (goal 95%)")
     extra = {}
     if hole is not None:
-        extra = {"filter": deployed.design.name, "filter_cell_mm": round(hole.cell_mm, 4),
+        extra = {"filter": deployed.design.name,
+                 "filter_apex_mm": [round(float(c), 4) for c in deployed.node_positions_mm[deployed.design.apex]],
+                 "filter_axis": [round(float(c), 6) for c in np.asarray(deployed.axis) / np.linalg.norm(deployed.axis)],
+                 "filter_length_mm": round(hole.length_mm, 3), "filter_radius_mm": round(hole.radius_mm, 3),
+                 "filter_cell_mm": round(hole.cell_mm, 4),
                  "filter_gap_mm": gap, "filter_wire_length_mm": round(hole.wire_length_mm, 2),
                  "filter_kept_share": round(hole.kept_share, 4), "filter_cut_members": list(hole.cut_members)}
         if hole.kept_share < KEPT_WARNING:

@@ -1,0 +1,157 @@
+"""The OpenFOAM case for steady laminar blood flow: simpleFoam from a potentialFoam start.
+
+Boundary conditions: each inlet a flow rate (``flowRateInletVelocity``, a flat profile of that
+volumetric flux), each outlet a fixed pressure 0 (``inletOutlet`` velocity, so backflow enters
+with zero velocity), every wall patch (the vessel and the filter) no-slip. Newtonian viscosity or
+Bird–Carreau. Second-order: linear gradients (cell-limited for U), linearUpwind convection,
+corrected Laplacians (limited to 0.5 on the few strongly non-orthogonal faces a tetrahedral mesh
+near thin wires has). SIMPLEC with a residual target on p and U. Function objects record, every
+iteration, the area-averaged pressure and the flux of each inlet and outlet (the monitored
+quantities) and, at the end, the wall shear stress on the walls.
+
+Units: the polyMesh is in metres (the mesher converts once); flow rates arrive in L/min and are
+converted here, once, to m³/s. OpenFOAM's incompressible pressure is kinematic (m²/s²): the results
+multiply by the density.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+from ivccommon.errors import InvalidInputError
+from ivccommon.openfoam import FOAM_HEADER
+from ivccommon.schemas import CfdParams
+
+L_PER_MIN = 1e-3 / 60.0
+"""One L/min in m³/s."""
+DEFAULT_FLOWS_L_MIN = (("renal", 0.75), ("iliac", 0.6))
+"""Default inflow by a word in the inlet's name (science.md §4); any other inlet carries the infrarenal 1.2."""
+INFRARENAL_L_MIN = 1.2
+WALL_TYPES = ("wall",)
+
+
+def boundary_patches(polymesh: Path) -> dict[str, tuple[str, int]]:
+    """Patch name -> (type, number of faces), read from ``polyMesh/boundary``."""
+    text = (polymesh / "boundary").read_text()
+    found = re.findall(r"\n\s*(\w+)\s*\n\s*\{([^}]*)\}", text)
+    patches = {}
+    for name, body in found:
+        kind = re.search(r"\btype\s+(\w+);", body)
+        faces = re.search(r"\bnFaces\s+(\d+);", body)
+        if kind and faces:
+            patches[name] = (kind.group(1), int(faces.group(1)))
+    return patches
+
+
+def inlet_flows(patches: dict[str, tuple[str, int]], given: dict[str, float]) -> dict[str, float]:
+    """Flow rate of every inlet, L/min: the ``given`` ones, the others by their name's default."""
+    inlets = [name for name, (kind, _) in patches.items() if kind not in WALL_TYPES and name.startswith("inlet")]
+    unknown = sorted(set(given) - set(inlets))
+    if unknown:
+        raise InvalidInputError(f"no inlet patch named {', '.join(unknown)}; the mesh's inlets are {inlets}")
+    flows = {}
+    for name in inlets:
+        default = next((q for word, q in DEFAULT_FLOWS_L_MIN if word in name), INFRARENAL_L_MIN)
+        flows[name] = float(given.get(name, default))
+        if not flows[name] > 0:
+            raise InvalidInputError(f"the flow into {name} must be positive, got {flows[name]} L/min")
+    return flows
+
+
+def write_case(mesh_dir: Path, case: Path, params: CfdParams) -> dict[str, float]:
+    """Write the case in ``case`` around a copy of ``mesh_dir/polyMesh``; returns the inlet flows (L/min).
+
+    Raises InvalidInputError for a mesh without inlets or outlets or flows naming unknown patches.
+    """
+    polymesh = Path(mesh_dir) / "polyMesh"
+    if not (polymesh / "boundary").is_file():
+        raise InvalidInputError(f"{mesh_dir} holds no OpenFOAM mesh (polyMesh/boundary); make one with `ivc mesh`")
+    patches = boundary_patches(polymesh)
+    outlets = [n for n, (kind, _) in patches.items() if kind not in WALL_TYPES and n.startswith("outlet")]
+    walls = [n for n, (kind, _) in patches.items() if kind in WALL_TYPES]
+    others = [n for n, (kind, _) in patches.items() if kind not in WALL_TYPES and not n.startswith(("inlet",
+                                                                                                   "outlet"))]
+    flows = inlet_flows(patches, params.inlet_flows_l_min)
+    if not flows or not outlets:
+        raise InvalidInputError(f"the mesh needs inlet* and outlet* patches to carry a flow; it has {list(patches)}")
+    if others:
+        raise InvalidInputError(f"patches {others} are neither walls nor inlets or outlets")
+    shutil.rmtree(case, ignore_errors=True)
+    (case / "constant").mkdir(parents=True)
+    (case / "0").mkdir()
+    (case / "system").mkdir()
+    shutil.copytree(polymesh, case / "constant" / "polyMesh")
+
+    def write(relative: str, cls: str, body: str) -> None:
+        path = case / relative
+        path.write_text(FOAM_HEADER.format(cls=cls, name=path.name) + body)
+
+    u_patches = "".join(
+        f"  {n} {{ type flowRateInletVelocity; volumetricFlowRate constant {q * L_PER_MIN:.10g}; "
+        "value uniform (0 0 0); }\n" for n, q in flows.items())
+    u_patches += "".join(f"  {n} {{ type inletOutlet; inletValue uniform (0 0 0); value uniform (0 0 0); }}\n"
+                         for n in outlets)
+    u_patches += "".join(f"  {n} {{ type noSlip; }}\n" for n in walls)
+    write("0/U", "volVectorField", "dimensions [0 1 -1 0 0 0 0];\ninternalField uniform (0 0 0);\n"
+          f"boundaryField\n{{\n{u_patches}}}\n")
+    p_patches = "".join(f"  {n} {{ type zeroGradient; }}\n" for n in [*flows, *walls])
+    p_patches += "".join(f"  {n} {{ type fixedValue; value uniform 0; }}\n" for n in outlets)
+    write("0/p", "volScalarField", "dimensions [0 2 -2 0 0 0 0];\ninternalField uniform 0;\n"
+          f"boundaryField\n{{\n{p_patches}}}\n")
+    if params.viscosity_model == "newtonian":
+        transport = f"transportModel Newtonian;\nnu {params.nu_m2_s:.10g};\n"
+    else:
+        c = params.carreau
+        transport = (f"transportModel BirdCarreau;\nBirdCarreauCoeffs {{ nu0 {c.nu0_m2_s:.10g}; "
+                     f"nuInf {c.nu_inf_m2_s:.10g}; k {c.k_s:.10g}; n {c.n:.10g}; }}\n")
+    write("constant/transportProperties", "dictionary", transport)
+    write("constant/turbulenceProperties", "dictionary", "simulationType laminar;\n")
+    monitored = "".join(_patch_monitor(n) for n in [*flows, *outlets])
+    wall_list = " ".join(walls)
+    shear = (f"  wallShearStress {{ type wallShearStress; libs (fieldFunctionObjects); patches ({wall_list}); "
+             "executeControl writeTime; writeControl writeTime; log false; }\n"
+             "  magShear { type mag; libs (fieldFunctionObjects); field wallShearStress; "
+             "executeControl writeTime; writeControl writeTime; log false; }\n"
+             + "".join(f"  shear_{n} {{ type surfaceFieldValue; libs (fieldFunctionObjects); regionType patch; "
+                       f"name {n}; operation areaAverage; fields (mag(wallShearStress)); writeFields false; "
+                       "executeControl writeTime; writeControl writeTime; log false; }\n"
+                       f"  shearmax_{n} {{ type surfaceFieldValue; libs (fieldFunctionObjects); regionType patch; "
+                       f"name {n}; operation max; fields (mag(wallShearStress)); writeFields false; "
+                       "executeControl writeTime; writeControl writeTime; log false; }\n" for n in walls))
+    write("system/controlDict", "dictionary",
+          f"application simpleFoam;\nstartFrom startTime;\nstartTime 0;\nstopAt endTime;\n"
+          f"endTime {params.max_iterations};\ndeltaT 1;\nwriteControl timeStep;\n"
+          f"writeInterval {params.max_iterations};\npurgeWrite 0;\nwriteFormat ascii;\nwritePrecision 10;\n"
+          "writeCompression off;\ntimeFormat general;\nrunTimeModifiable false;\n"
+          f"functions\n{{\n{monitored}{shear}}}\n")
+    write("system/fvSchemes", "dictionary",
+          "ddtSchemes { default steadyState; }\n"
+          "gradSchemes { default Gauss linear; grad(U) cellLimited Gauss linear 1; }\n"
+          "divSchemes { default none; div(phi,U) bounded Gauss linearUpwind grad(U); "
+          "div((nuEff*dev2(T(grad(U))))) Gauss linear; div(div(phi,U)) Gauss linear; }\n"
+          "laplacianSchemes { default Gauss linear limited corrected 0.5; }\n"
+          "interpolationSchemes { default linear; }\nsnGradSchemes { default limited corrected 0.5; }\n")
+    write("system/fvSolution", "dictionary",
+          "solvers\n{\n"
+          "  p { solver GAMG; smoother GaussSeidel; tolerance 1e-8; relTol 0.05; }\n"
+          "  Phi { solver GAMG; smoother GaussSeidel; tolerance 1e-8; relTol 0.01; }\n"
+          "  U { solver smoothSolver; smoother symGaussSeidel; tolerance 1e-9; relTol 0.1; }\n}\n"
+          "SIMPLE\n{\n  nNonOrthogonalCorrectors 1;\n  consistent yes;\n"
+          f"  residualControl {{ p {params.residual:g}; U {params.residual:g}; }}\n}}\n"
+          "potentialFlow { nNonOrthogonalCorrectors 3; }\n"
+          "relaxationFactors { equations { U 0.9; \".*\" 0.9; } }\n")
+    if params.cores > 1:
+        # Debian's build has no scotch; slabs along z (the vena cava's axis in LPS) keep the interfaces small
+        write("system/decomposeParDict", "dictionary", f"numberOfSubdomains {params.cores};\nmethod simple;\n"
+              f"simpleCoeffs {{ n (1 1 {params.cores}); delta 0.001; }}\n")
+    return flows
+
+
+def _patch_monitor(name: str) -> str:
+    """Function objects writing the patch's area-averaged pressure and its flux at every iteration."""
+    return (f"  p_{name} {{ type surfaceFieldValue; libs (fieldFunctionObjects); regionType patch; name {name}; "
+            "operation areaAverage; fields (p); writeFields false; log false; }\n"
+            f"  phi_{name} {{ type surfaceFieldValue; libs (fieldFunctionObjects); regionType patch; name {name}; "
+            "operation sum; fields (phi); writeFields false; log false; }\n")

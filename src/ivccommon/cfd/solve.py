@@ -1,0 +1,277 @@
+"""The flow stage: mesh directory -> OpenFOAM case -> potentialFoam -> simpleFoam -> fields and metrics.
+
+potentialFoam gives the start (and the reference direction for recirculation); simpleFoam
+iterates until the initial residuals of p and U fall below the target, in parallel with
+``decomposePar`` and ``mpirun`` when more than one core is given. The iteration count and
+residuals feed ``progress``. Converged means the residual target was reached *and* the monitored
+pressure drop changed by less than ``LEVEL_TOLERANCE`` over the last tenth of the iterations.
+A divergence (a NaN residual, a floating-point exception) fails with the solver's log kept.
+Results are in SI units (Pa, m/s), lengths in mm, like the rest of the project.
+
+The solver runs on the polyhedral dual of the mesher's cells (OpenFOAM's ``polyDualMesh``, one cell
+per mesh vertex, the boundary patches kept): OpenFOAM's Gauss gradients are inconsistent on skewed
+tetrahedra, and in a Poiseuille tube the pressure gradient came out 16 % high on tetrahedra and
+8 % high with the prism layers, not improving with refinement, while on the dual it is within 1 %
+(the velocity was right on both). The dual has about a fifth of the cells; its first cell on the
+wall is half the first prism layer.
+
+The solver starts from rest: potentialFoam's reconstructed velocity on our tetrahedral meshes was
+wrong by orders of magnitude (v1912; "interpolated velocity error" 30–50, on a hexahedral box it
+is exact), and SIMPLEC from rest converges in a few hundred iterations. Recirculation is flow
+against the main direction: behind a filter, the cells within its radius from its legs to 60 mm
+past its apex whose velocity points back along its axis; without a filter, the cells whose velocity
+points from the outlets back towards the inlets.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ivccommon.cfd.case import L_PER_MIN, write_case
+from ivccommon.errors import IvcError
+from ivccommon.openfoam import FoamError, parse_checkmesh, read_field, run_tool, stream_tool
+from ivccommon.schemas import CfdMetrics, CfdParams, WallShear
+
+ProgressCallback = Callable[[float, str], None]
+DUAL_FEATURE_ANGLE_DEG = 60
+"""Edges sharper than this (cap rims) stay edges of the dual mesh."""
+LEVEL_TOLERANCE = 0.01
+"""Largest relative change of the pressure drop over the last tenth of the iterations, for convergence."""
+STAGNATION_SHARE = 0.1
+"""A point is stagnant where |u| is below this share of the mean outlet velocity."""
+STAGNATION_REACH_MM = 60.0
+RESIDUAL = re.compile(r"Solving for (Ux|Uy|Uz|p), Initial residual = ([^,]+),")
+ITERATION = re.compile(r"^Time = (\d+)\s*$")
+
+
+class CfdError(IvcError):
+    """The flow solution failed (diverged or did not run); the message says how, the log is kept."""
+
+
+def run_cfd(mesh_dir: Path, out_dir: Path, params: CfdParams | None = None, *,
+            progress: ProgressCallback | None = None) -> CfdMetrics:
+    """Solve steady laminar flow in the mesh of ``mesh_dir`` and write the results to ``out_dir``:
+    ``metrics.json``, ``flow.vtu`` (U m/s, p Pa), ``wall_shear_<patch>.vtp`` (Pa), ``residuals.json``,
+    the OpenFOAM logs and the case itself (``case/``, its latest time only)."""
+    params = params or CfdParams()
+    report = progress or (lambda fraction, message: None)
+    mesh_dir, out_dir = Path(mesh_dir), Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    case = out_dir / "case"
+    started = time.perf_counter()
+    report(0.0, "writing the OpenFOAM case")
+    flows = write_case(mesh_dir, case, params)
+    try:
+        report(0.01, "turning the cells into their polyhedral dual")
+        run_tool("polyDualMesh", case, str(DUAL_FEATURE_ANGLE_DEG), "-overwrite", "-concaveMultiCells")
+        dual = parse_checkmesh(run_tool("checkMesh", case))
+        history = _solve(case, params, lambda f, m: report(0.03 + 0.87 * f, m))
+        report(0.9, "post-processing")
+        latest = _latest_time(case)
+        run_tool("postProcess", case, "-func", "writeCellCentres", "-time", latest)
+        run_tool("postProcess", case, "-func", "writeCellVolumes", "-time", latest)
+        run_tool("foamToVTK", case, "-time", latest, "-fields", "(U p wallShearStress)", "-no-point-data")
+    finally:
+        for log in case.glob("log.*"):
+            shutil.copy(log, out_dir / log.name)
+    wall_time = time.perf_counter() - started
+    metrics = _metrics(case, latest, params, flows, history, mesh_dir, wall_time)
+    metrics.solver_cells = dual["cells"]
+    metrics.solver_checkmesh_ok = dual["ok"]
+    if not dual["ok"]:
+        metrics.warnings.append(f"checkMesh failed {dual['failed_checks']} checks on the dual mesh; see log.checkMesh")
+    _export_vtk(case, latest, out_dir, params.density_kg_m3)
+    (out_dir / "residuals.json").write_text(json.dumps(history))
+    (out_dir / "metrics.json").write_text(metrics.model_dump_json(indent=2))
+    report(1.0, f"{'converged' if metrics.converged else 'NOT converged'} in {metrics.iterations} iterations")
+    return metrics
+
+
+def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
+    """Run simpleFoam (in parallel when asked); the residual history {iteration: [..], p: [..], U: [..]}."""
+    history: dict[str, list] = {"iteration": [], "p": [], "U": []}
+    state = {"iteration": 0, "seen": set()}
+
+    def on_line(line: str) -> None:
+        found = ITERATION.match(line)
+        if found:
+            state["iteration"], state["seen"] = int(found.group(1)), set()
+            history["iteration"].append(state["iteration"])
+            history["p"].append(math.nan)
+            history["U"].append(0.0)
+            return
+        found = RESIDUAL.search(line)
+        if not found or found.group(1) in state["seen"] or not history["iteration"]:
+            return
+        field, value = found.group(1), found.group(2).strip()
+        state["seen"].add(field)
+        residual = float(value) if value.lower() != "nan" else math.nan
+        if not math.isfinite(residual):
+            raise CfdError(f"simpleFoam diverged at iteration {state['iteration']} (residual of {field} is {value})")
+        if field == "p":
+            history["p"][-1] = residual
+            progress(state["iteration"] / params.max_iterations,
+                     f"iteration {state['iteration']}, residuals p {residual:.2e} U {history['U'][-1]:.2e}")
+        else:
+            history["U"][-1] = max(history["U"][-1], residual)
+
+    try:
+        if params.cores > 1:
+            run_tool("decomposePar", case, "-force")
+            stream_tool(["mpirun", "-np", str(params.cores), "--oversubscribe", "simpleFoam", "-parallel"], case,
+                        "simpleFoam", on_line)
+            run_tool("reconstructPar", case, "-latestTime")
+            for processor in case.glob("processor*"):
+                shutil.rmtree(processor)
+        else:
+            stream_tool(["simpleFoam"], case, "simpleFoam", on_line)
+    except FoamError as error:
+        log = (case / "log.simpleFoam").read_text() if (case / "log.simpleFoam").is_file() else ""
+        if "Floating point exception" in log or "sigFpe" in log or "nan" in log.lower():
+            raise CfdError(f"simpleFoam diverged at iteration {state['iteration']}; see log.simpleFoam") from error
+        raise
+    history["converged_by_residual"] = "solution converged in" in (case / "log.simpleFoam").read_text()
+    return history
+
+
+def _latest_time(case: Path) -> str:
+    times = [d.name for d in case.iterdir() if d.is_dir() and re.fullmatch(r"\d+(\.\d+)?", d.name)]
+    return max(times, key=float)
+
+
+def _monitor(case: Path, name: str) -> tuple[np.ndarray, float | None]:
+    """A patch monitor's values per iteration and the patch's area (m², from the header)."""
+    files = sorted((case / "postProcessing" / name).glob("*/surfaceFieldValue.dat"), key=lambda p: float(p.parent.name))
+    rows, area = [], None
+    for path in files:
+        for line in path.read_text().splitlines():
+            if line.startswith("#"):
+                found = re.match(r"#\s*Area\s*:\s*(\S+)", line)
+                area = float(found.group(1)) if found else area
+            elif line.strip():
+                rows.append([float(v) for v in line.split()])
+    return np.array(rows), area
+
+
+def _metrics(case: Path, latest: str, params: CfdParams, flows: dict[str, float], history: dict, mesh_dir: Path,
+             wall_time: float) -> CfdMetrics:
+    """The figures of ``metrics.json`` from the monitors and the latest fields."""
+    from scipy.spatial import cKDTree
+
+    rho = params.density_kg_m3
+    outlets = [p.name[2:] for p in (case / "postProcessing").glob("p_outlet*")]
+    pressure = {name: _monitor(case, f"p_{name}") for name in [*flows, *outlets]}
+    flux = {name: _monitor(case, f"phi_{name}")[0][:, 1] for name in [*flows, *outlets]}
+    total = sum(flows.values())
+    inlet_p = sum(pressure[n][0][:, 1] * q for n, q in flows.items()) / total
+    outlet_p = np.mean([pressure[n][0][:, 1] for n in outlets], axis=0)
+    drop = (inlet_p - outlet_p) * rho
+    tail = drop[-max(2, len(drop) // 10):]
+    levelled = bool(np.ptp(tail) <= LEVEL_TOLERANCE * max(abs(drop[-1]), 1e-12))
+    inflow = -sum(flux[n][-1] for n in flows)
+    outflow = sum(flux[n][-1] for n in outlets)
+    outlet_area = sum(pressure[n][1] or 0.0 for n in outlets)
+    mean_outlet = outflow / outlet_area if outlet_area else math.nan
+    time_dir = case / latest
+    velocity, _ = read_field(time_dir / "U")
+    centres, face_centres = read_field(time_dir / "C")
+    volumes, _ = read_field(time_dir / "V")
+    speed = np.linalg.norm(velocity, axis=1)
+    report = json.loads((mesh_dir / "mesh.json").read_text()) if (mesh_dir / "mesh.json").is_file() else {}
+    stagnation = None
+    if "filter_apex_mm" in report:
+        downstream = -np.asarray(report["filter_axis"], float)  # the axis runs apex -> legs, against the flow
+        apex_m = np.asarray(report["filter_apex_mm"], float) * 1e-3
+        steps_mm = np.arange(0.0, STAGNATION_REACH_MM, 0.25)
+        _, nearest = cKDTree(centres).query(apex_m + np.outer(steps_mm * 1e-3, downstream))
+        slow = speed[nearest] < STAGNATION_SHARE * mean_outlet
+        stagnation = float(steps_mm[np.argmin(slow)] if not slow.all() else STAGNATION_REACH_MM) if slow[0] else 0.0
+        along = (centres - apex_m) @ downstream
+        across = np.linalg.norm(centres - apex_m - np.outer(along, downstream), axis=1)
+        region = (along > -report["filter_length_mm"] * 1e-3) & (along < STAGNATION_REACH_MM * 1e-3) & (
+            across < report["filter_radius_mm"] * 1e-3)
+    else:
+        inlet_centre = sum(face_centres[n].mean(axis=0) * q for n, q in flows.items()) / total
+        outlet_centre = np.mean([face_centres[n].mean(axis=0) for n in outlets], axis=0)
+        downstream = (outlet_centre - inlet_centre) / np.linalg.norm(outlet_centre - inlet_centre)
+        region = np.ones(len(centres), bool)
+    recirculating = region & (velocity @ downstream < 0)
+    shear = {}
+    for path in sorted((case / "postProcessing").glob("shear_*")):
+        patch = path.name[len("shear_"):]
+        mean, _ = _monitor(case, f"shear_{patch}")
+        largest, _ = _monitor(case, f"shearmax_{patch}")
+        shear[patch] = WallShear(mean=float(mean[-1, 1] * rho) if len(mean) else None,
+                                 max=float(largest[-1, 1] * rho) if len(largest) else None)
+    shear = {("vessel" if k == "wall" else k): v for k, v in shear.items()}
+    converged = bool(history.get("converged_by_residual")) and levelled
+    reason = ("the pressure drop still changes" if history.get("converged_by_residual") else
+              f"residuals above {params.residual:g}")
+    warnings = [] if converged else [f"not converged: {reason} after {history['iteration'][-1]} iterations"]
+    return CfdMetrics(
+        converged=converged, iterations=int(history["iteration"][-1]),
+        final_residuals={"p": float(history["p"][-1]), "U": float(history["U"][-1])},
+        pressure_drop_pa=float(drop[-1]), flux_balance_error=float(abs(inflow - outflow) / inflow),
+        max_velocity_m_s=float(speed.max()), mean_outlet_velocity_m_s=float(mean_outlet),
+        stagnation_length_mm=stagnation,
+        recirculation_volume_mm3=float(volumes[recirculating].sum() * 1e9),
+        wss_pa=shear, inlet_flows_l_min=flows, viscosity_model=params.viscosity_model, cores=params.cores,
+        wall_time_s=round(wall_time, 2), core_hours=round(wall_time * params.cores / 3600, 5),
+        inflow_m3_s=float(inflow), inflow_check_l_min=float(inflow / L_PER_MIN), warnings=warnings,
+    )
+
+
+def _export_vtk(case: Path, latest: str, out_dir: Path, rho: float) -> None:
+    """Move foamToVTK's internal mesh to ``flow.vtu`` and the wall patches to ``wall_shear_<patch>.vtp``,
+    with p and the wall shear stress scaled from kinematic to Pa."""
+    from vtkmodules.util.numpy_support import numpy_to_vtk, vtk_to_numpy
+    from vtkmodules.vtkIOXML import (
+        vtkXMLPolyDataReader,
+        vtkXMLPolyDataWriter,
+        vtkXMLUnstructuredGridReader,
+        vtkXMLUnstructuredGridWriter,
+    )
+
+    vtk_dir = case / "VTK"
+    internal = next(vtk_dir.rglob("internal.vtu"), None) or next(vtk_dir.glob(f"*_{latest}.vtu"))
+    patches = {p.stem: p for p in vtk_dir.rglob("boundary/*.vtp")}
+
+    def scaled(data, names):
+        for name in names:
+            array = data.GetArray(name)
+            if array is not None:
+                values = vtk_to_numpy(array) * rho
+                replacement = numpy_to_vtk(values.copy(), deep=True)
+                replacement.SetName(name)
+                data.RemoveArray(name)
+                data.AddArray(replacement)
+
+    reader = vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(internal))
+    reader.Update()
+    grid = reader.GetOutput()
+    scaled(grid.GetCellData(), ["p"])
+    writer = vtkXMLUnstructuredGridWriter()
+    writer.SetFileName(str(out_dir / "flow.vtu"))
+    writer.SetInputData(grid)
+    writer.Write()
+    for name, path in patches.items():
+        if name.startswith(("inlet", "outlet")):
+            continue
+        patch_reader = vtkXMLPolyDataReader()
+        patch_reader.SetFileName(str(path))
+        patch_reader.Update()
+        surface = patch_reader.GetOutput()
+        scaled(surface.GetCellData(), ["p", "wallShearStress"])
+        patch_writer = vtkXMLPolyDataWriter()
+        patch_writer.SetFileName(str(out_dir / f"wall_shear_{'vessel' if name == 'wall' else name}.vtp"))
+        patch_writer.SetInputData(surface)
+        patch_writer.Write()

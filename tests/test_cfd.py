@@ -1,0 +1,114 @@
+"""Steady laminar flow with OpenFOAM through the project's own chain: capped tube -> mesher -> case writer ->
+polyDualMesh -> simpleFoam, verified against Hagen–Poiseuille (real Gmsh and OpenFOAM)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ivccommon.cfd import run_cfd
+from ivccommon.cfd.case import L_PER_MIN
+from ivccommon.errors import InvalidInputError
+from ivccommon.meshing import build_volume_mesh
+from ivccommon.openfoam import read_field
+from ivccommon.schemas import CfdParams, MeshParams
+from ivccommon.surface.primitives import capped_tube
+
+RADIUS_M, LENGTH_MM = 5e-3, 60.0
+NU, RHO = 4.4e-6, 1060.0
+REYNOLDS = 20.0  # entrance length 0.06 Re D = 12 mm: developed from about 15 mm
+MEAN_VELOCITY = REYNOLDS * NU / (2 * RADIUS_M)  # m/s
+FLOW_M3_S = MEAN_VELOCITY * np.pi * RADIUS_M**2
+POISEUILLE_PA_PER_M = 8 * RHO * NU * FLOW_M3_S / (np.pi * RADIUS_M**4)
+
+
+@pytest.fixture(scope="module")
+def tube_mesh(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cfd_tube") / "mesh"
+    build_volume_mesh(capped_tube(RADIUS_M * 1e3, length_mm=LENGTH_MM, z0_mm=0.0, edge_mm=0.8), out,
+                      MeshParams(size_mm=0.8))
+    return out
+
+
+@pytest.fixture(scope="module")
+def poiseuille(tube_mesh):
+    out = tube_mesh.parent / "cfd"
+    calls = []
+    metrics = run_cfd(tube_mesh, out, CfdParams(inlet_flows_l_min={"inlet": FLOW_M3_S / L_PER_MIN}),
+                      progress=lambda f, m: calls.append((f, m)))
+    return metrics, out, calls
+
+
+def developed_gradient_pa_per_m(case) -> float:
+    """Slope of the cross-section mean pressure from 20 to 50 mm (cell values, volume weighted), Pa/m."""
+    latest = max((d for d in case.iterdir() if d.name.isdigit()), key=lambda d: int(d.name))
+    pressure, _ = read_field(latest / "p")
+    centres, _ = read_field(latest / "C")
+    volumes, _ = read_field(latest / "V")
+    stations = np.arange(20e-3, 50.1e-3, 2.5e-3)
+    means = [np.average(pressure[m], weights=volumes[m]) for m in
+             (np.abs(centres[:, 2] - z) < 0.5e-3 for z in stations)]
+    return -np.polyfit(stations, means, 1)[0] * RHO
+
+
+def test_the_developed_pressure_gradient_is_hagen_poiseuilles(poiseuille):
+    """Within 3 % of 8 μ Q / (π R⁴) in the developed part, and mass conserved to 0.1 %."""
+    metrics, out, _ = poiseuille
+    assert metrics.converged and metrics.iterations < 1000
+    assert developed_gradient_pa_per_m(out / "case") == pytest.approx(POISEUILLE_PA_PER_M, rel=0.03)
+    assert metrics.flux_balance_error < 1e-3
+
+
+def test_units_velocities_in_metres_per_second_and_pressures_in_pascal(poiseuille):
+    """A mm/m slip would be a factor 1000 (velocity) or 1e6 (area): the outlet's mean velocity is Q/A within 1 %,
+    the centreline velocity twice that within 5 %, and the whole drop is the developed one plus an entrance loss."""
+    metrics, _, _ = poiseuille
+    assert metrics.mean_outlet_velocity_m_s == pytest.approx(MEAN_VELOCITY, rel=0.01)
+    assert metrics.max_velocity_m_s == pytest.approx(2 * MEAN_VELOCITY, rel=0.05)
+    developed = POISEUILLE_PA_PER_M * LENGTH_MM * 1e-3
+    assert developed < metrics.pressure_drop_pa < 1.3 * developed
+    exact_shear = 4 * RHO * NU * MEAN_VELOCITY / RADIUS_M  # Pa, developed; the entrance shears more
+    assert exact_shear < metrics.wss_pa["vessel"].mean < 1.5 * exact_shear
+    assert metrics.inlet_flows_l_min == {"inlet": pytest.approx(FLOW_M3_S / L_PER_MIN)}
+
+
+def test_results_are_written_and_progress_follows_the_iterations(poiseuille):
+    metrics, out, calls = poiseuille
+    written = json.loads((out / "metrics.json").read_text())
+    for key in ("converged", "iterations", "pressure_drop_pa", "flux_balance_error", "max_velocity_m_s",
+                "stagnation_length_mm", "recirculation_volume_mm3", "wss_pa", "inlet_flows_l_min"):
+        assert key in written
+    assert written["stagnation_length_mm"] is None and written["recirculation_volume_mm3"] < 1.0  # no filter
+    assert metrics.solver_checkmesh_ok and metrics.solver_cells > 10_000
+    for name in ("flow.vtu", "wall_shear_vessel.vtp", "residuals.json", "log.simpleFoam", "log.polyDualMesh"):
+        assert (out / name).is_file(), name
+    iterations = [m for _, m in calls if m.startswith("iteration")]
+    assert len(iterations) >= 0.9 * metrics.iterations
+    fractions = [f for f, _ in calls]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    residuals = json.loads((out / "residuals.json").read_text())
+    assert residuals["p"][-1] < 1e-4 and residuals["U"][-1] < 1e-4
+
+
+def test_a_mesh_without_inlets_or_flows_for_unknown_patches_are_refused(tube_mesh, tmp_path):
+    with pytest.raises(InvalidInputError, match="no inlet patch named inlet_renal_left"):
+        run_cfd(tube_mesh, tmp_path / "a", CfdParams(inlet_flows_l_min={"inlet_renal_left": 0.75}))
+    with pytest.raises(InvalidInputError, match="holds no OpenFOAM mesh"):
+        run_cfd(tmp_path, tmp_path / "b")
+    renamed = tmp_path / "renamed"
+    shutil.copytree(tube_mesh / "polyMesh", renamed / "polyMesh")
+    boundary = renamed / "polyMesh" / "boundary"
+    boundary.write_text(boundary.read_text().replace("inlet", "side"))
+    with pytest.raises(InvalidInputError, match=r"needs inlet\* and outlet\* patches"):
+        run_cfd(renamed, tmp_path / "c")
+
+
+def test_the_cli_refuses_a_bad_flow_option(tube_mesh, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "ivccommon.cli", "cfd", str(tube_mesh), "--out", str(tmp_path),
+                           "--flow", "inlet=fast"], capture_output=True, text=True)
+    assert done.returncode == 2 and "PATCH=L_PER_MIN" in done.stderr
