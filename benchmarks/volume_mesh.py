@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, save  # noqa: E402
+from _common import RESULTS, machine, save  # noqa: E402
 
 GOAL_SECONDS = 120.0
 
@@ -125,9 +125,14 @@ def main() -> None:
             else:
                 results.append(json.loads(done.stdout.strip().splitlines()[-1]))
             print(json.dumps(results[-1]), flush=True)
-    path = save("volume_mesh_filter" if args.filter else "volume_mesh",
-                {"machine": machine(), "goal_s_per_million_cells": GOAL_SECONDS, "filter": args.filter,
-                 "cases": results})
+    name = "volume_mesh_filter" if args.filter else "volume_mesh"
+    # runs of other anatomies, sizes or designs share the file: keep their cases
+    previous = RESULTS / f"{name}.json"
+    kept = json.loads(previous.read_text())["cases"] if previous.is_file() else []
+    results = [{**c, "filter": args.filter} for c in results]
+    new = {(c["anatomy"], c["filter"], c["size_mm"]) for c in results}
+    results = [c for c in kept if (c["anatomy"], c.get("filter"), c["size_mm"]) not in new] + results
+    path = save(name, {"machine": machine(), "goal_s_per_million_cells": GOAL_SECONDS, "cases": results})
     print(path)
 
 

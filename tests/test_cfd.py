@@ -84,8 +84,9 @@ def test_results_are_written_and_progress_follows_the_iterations(poiseuille):
                 "stagnation_length_mm", "recirculation_volume_mm3", "wss_pa", "inlet_flows_l_min"):
         assert key in written
     assert written["stagnation_length_mm"] is None and written["recirculation_volume_mm3"] < 1.0  # no filter
-    assert metrics.solver_checkmesh_ok and metrics.solver_cells > 10_000
-    for name in ("flow.vtu", "wall_shear_vessel.vtp", "residuals.json", "log.simpleFoam", "log.polyDualMesh"):
+    assert metrics.solver_mesh == "polyhedral dual" and metrics.solver_cells > 10_000
+    for name in ("flow.vtu", "wall_shear_vessel.vtp", "residuals.json", "log.simpleFoam", "log.polyDualMesh",
+                 "slices.png", "slices.vtp"):
         assert (out / name).is_file(), name
     iterations = [m for _, m in calls if m.startswith("iteration")]
     assert len(iterations) >= 0.9 * metrics.iterations

@@ -11,6 +11,7 @@ import logging
 import shutil
 import tempfile
 import time
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -264,6 +265,37 @@ def _mesh(context: StageContext) -> None:
         context.save(path, kind=kind, media_type=media_type, parameters=parameters)
 
 
+def _cfd(context: StageContext) -> None:
+    from ivccommon.cfd import run_cfd
+
+    params = _placement_request(context).cfd
+    mesh = context.workdir / "mesh"
+    with zipfile.ZipFile(context.artifact_file("mesh-openfoam")) as archive:
+        archive.extractall(mesh)
+    shutil.copy(context.artifact_file("mesh-report"), mesh / "mesh.json")
+    out = context.workdir / "cfd"
+    parameters = params.model_dump(mode="json")
+    try:
+        run_cfd(mesh, out, params, progress=lambda f, m: context.progress(0.95 * f, m))
+    finally:  # the logs and whatever was written, also when the solver failed
+        for name, (kind, media_type) in CFD_ARTIFACTS.items():
+            for path in sorted(out.glob(name)):
+                if name == "log.*":  # the mesh stage has its own log.checkMesh
+                    path = path.rename(path.with_name(f"cfd-{path.name}"))
+                context.save(path, kind=kind, media_type=media_type, parameters=parameters)
+
+
+CFD_ARTIFACTS = {
+    "metrics.json": ("cfd-metrics", "application/json"),
+    "residuals.json": ("cfd-residuals", "application/json"),
+    "flow.vtu": ("flow", "application/vnd.vtk.vtu+xml"),
+    "wall_shear_*.vtp": ("wall-shear", "application/vnd.vtk.vtp+xml"),
+    "slices.vtp": ("flow-slices", "application/vnd.vtk.vtp+xml"),
+    "slices.png": ("figure", "image/png"),
+    "log.*": ("cfd-log", "text/plain"),  # saved as cfd-log.<tool>
+}
+
+
 MESH_ARTIFACTS = {
     "mesh.json": ("mesh-report", "application/json"),
     "mesh.vtu": ("mesh", "application/vnd.vtk.vtu+xml"),
@@ -298,3 +330,8 @@ def place_task(job_id: str) -> None:
 @celery.task(name=STAGE_TASKS["mesh"])
 def mesh_task(job_id: str) -> None:
     run_stage(job_id, "mesh", _mesh)
+
+
+@celery.task(name=STAGE_TASKS["cfd"])
+def cfd_task(job_id: str) -> None:
+    run_stage(job_id, "cfd", _cfd)

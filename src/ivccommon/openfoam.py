@@ -49,10 +49,11 @@ def foam_environment() -> dict[str, str]:
 
 def run_tool(tool: str, case: Path, *args: str, timeout_s: float = 3600) -> str:
     """Run ``tool -case CASE ARGS`` and return its output (also kept as ``CASE/log.<tool>``)."""
+    case = Path(case).resolve()
     log = case / f"log.{tool}"
     try:
         done = subprocess.run([tool, "-case", str(case), *args], env=foam_environment(), capture_output=True,
-                              text=True, timeout=timeout_s)
+                              text=True, timeout=timeout_s, cwd=case)  # some tools write files to the cwd
     except subprocess.TimeoutExpired as exc:
         raise FoamError(f"{tool} did not finish within {timeout_s:.0f} s") from exc
     output = done.stdout + done.stderr
@@ -67,12 +68,13 @@ def stream_tool(command: list[str], case: Path, log_name: str, on_line: Callable
                 timeout_s: float = 6 * 3600) -> str:
     """Run ``command`` (a tool and its arguments, ``-case`` added) with its output going line by line to
     ``on_line`` and to ``CASE/log.<log_name>``; returns the output, raises FoamError as :func:`run_tool`."""
+    case = Path(case).resolve()
     log = case / f"log.{log_name}"
     deadline = time.monotonic() + timeout_s
     lines = []
     with log.open("w") as sink, subprocess.Popen([*command, "-case", str(case)], env=foam_environment(),
                                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                                  bufsize=1) as process:
+                                                  bufsize=1, cwd=case) as process:
         try:
             for line in process.stdout:
                 sink.write(line)

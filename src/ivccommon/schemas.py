@@ -454,6 +454,8 @@ class PlacementRequest(BaseModel):
     placement: PlacementParams = Field(default_factory=PlacementParams)
     mesh: MeshParams = Field(default_factory=MeshParams,
                              description="the CFD volume mesh of the deformed vessel around the deployed filter")
+    cfd: CfdParams | None = Field(default_factory=CfdParams,
+                                  description="the blood flow through the mesh (stage cfd); null: stop after the mesh")
 
 
 class PlacementMemberResult(BaseModel):

@@ -255,8 +255,9 @@ def test_a_filter_is_placed_in_the_segmented_vessel_and_meshed_around(service, d
     study = upload(client, slices)
     segmented = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
     assert segmented["state"] == "succeeded", (segmented, worker_log.read_text()[-3000:])
+    # a few solver iterations only: the stage's plumbing, not the flow, is under test here (tests/test_cfd.py)
     body = {"segmentation_job_id": segmented["id"], "filter": "g2x-like",
-            "placement": {"wall": {"deformable": False}}}
+            "placement": {"wall": {"deformable": False}}, "cfd": {"max_iterations": 20}}
     response = client.post("/v1/placements", json=body, headers=auth())
     assert response.status_code == 202, response.text
     job = wait_for(client, response.json()["id"], worker, timeout_s=900)
@@ -264,7 +265,11 @@ def test_a_filter_is_placed_in_the_segmented_vessel_and_meshed_around(service, d
     artifacts = {a["filename"]: a for a in job["artifacts"]}
     assert {"placement.json", "filter_deployed.vtp", "filter_deployed.stl", "filter_deployed.json",
             "vessel_deformed.vtp", "mesh.json", "polyMesh.zip", "mesh.vtu", "mesh.msh", "filter_meshed.vtp",
-            "log.checkMesh", "mesh.png"} <= set(artifacts)
+            "log.checkMesh", "mesh.png", "metrics.json", "flow.vtu", "wall_shear_vessel.vtp",
+            "wall_shear_filter.vtp", "cfd-log.simpleFoam", "slices.png"} <= set(artifacts)
+    flow = client.get(artifacts["metrics.json"]["url"], headers=auth()).json()
+    assert flow["iterations"] == 20 and not flow["converged"] and flow["flux_balance_error"] < 0.5
+    assert set(flow["wss_pa"]) == {"vessel", "filter"}
     mesh = client.get(artifacts["mesh.json"]["url"], headers=auth()).json()
     assert mesh["checkmesh_ok"] and mesh["patches"]["filter"] > 0 and mesh["filter"] == "g2x-like"
     archive = tmp_path / "polyMesh.zip"

@@ -14,7 +14,7 @@ from services.common.db import Artifact, Job, JobState, new_id
 
 router = APIRouter(prefix="/v1", tags=["placements"])
 
-PLACEMENT_STAGES = ["place", "mesh"]
+PLACEMENT_STAGES = ["place", "mesh", "cfd"]
 ERRORS = {code: {"model": ErrorPublic} for code in (401, 404, 409, 422, 503)}
 
 
@@ -22,11 +22,13 @@ ERRORS = {code: {"model": ErrorPublic} for code in (401, 404, 409, 422, 503)}
 def request_placement(body: PlacementRequest, request: Request, response: Response, session: SessionDep,
                       tenant: TenantDep) -> JobPublic:
     """Queue the placement of ``filter`` in the surface of a segmentation job (crimp, release, contact, wall),
-    then the CFD volume mesh of the deformed vessel around it (stage ``mesh``).
+    then the CFD volume mesh of the deformed vessel around it (stage ``mesh``), then the blood flow through it
+    (stage ``cfd``, unless ``cfd`` is null).
 
     The job's artifacts are `placement.json`, `filter_deployed.vtp`/`.stl`/`.json` and `vessel_deformed.vtp`,
     then `mesh.json`, `polyMesh.zip` (OpenFOAM, m), `mesh.vtu` and `mesh.msh` (mm), `filter_meshed.vtp`,
-    `log.checkMesh` and `mesh.png`.
+    `log.checkMesh` and `mesh.png`, then `metrics.json`, `flow.vtu`, `wall_shear_*.vtp`, `slices.png`/`.vtp`, `residuals.json` and
+    `log.simpleFoam` (kept also when the solver fails).
     """
     source = get_owned(session, Job, body.segmentation_job_id, tenant)
     if source.kind != "segmentation":
@@ -38,9 +40,10 @@ def request_placement(body: PlacementRequest, request: Request, response: Respon
     if not any(a.filename.endswith(".vtp") for a in surfaces):
         raise HTTPException(status.HTTP_409_CONFLICT, f"segmentation job {source.id} has no vessel surface")
     design, _ = find_design(session, tenant, body.filter)
-    job = Job(id=new_id(), tenant=tenant, study_id=source.study_id, kind="placement", stages=PLACEMENT_STAGES,
+    stages = PLACEMENT_STAGES if body.cfd is not None else PLACEMENT_STAGES[:-1]
+    job = Job(id=new_id(), tenant=tenant, study_id=source.study_id, kind="placement", stages=stages,
               request={**body.model_dump(mode="json"), "design": design.model_dump(mode="json")},
-              task_ids=[new_id() for _ in PLACEMENT_STAGES])
+              task_ids=[new_id() for _ in stages])
     queue_job(request, session, job)
     response.headers["Location"] = f"/v1/jobs/{job.id}"
     return job_public(session, job)

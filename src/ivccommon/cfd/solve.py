@@ -13,7 +13,9 @@ per mesh vertex, the boundary patches kept): OpenFOAM's Gauss gradients are inco
 tetrahedra, and in a Poiseuille tube the pressure gradient came out 16 % high on tetrahedra and
 8 % high with the prism layers, not improving with refinement, while on the dual it is within 1 %
 (the velocity was right on both). The dual has about a fifth of the cells; its first cell on the
-wall is half the first prism layer.
+wall is half the first prism layer. Where the dual fails checkMesh (inverted cells around sharp
+concave corners of the mesh, as at some filter wires), the solver falls back to the mesher's cells
+and says so.
 
 The solver starts from rest: potentialFoam's reconstructed velocity on our tetrahedral meshes was
 wrong by orders of magnitude (v1912; "interpolated velocity error" 30–50, on a hexahedral box it
@@ -35,9 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ivccommon.cfd.case import L_PER_MIN, write_case
+from ivccommon.cfd.case import write_case
 from ivccommon.errors import IvcError
 from ivccommon.openfoam import FoamError, parse_checkmesh, read_field, run_tool, stream_tool
+from ivccommon.report.figures import flow_slices_figure
 from ivccommon.schemas import CfdMetrics, CfdParams, WallShear
 
 ProgressCallback = Callable[[float, str], None]
@@ -60,6 +63,7 @@ def run_cfd(mesh_dir: Path, out_dir: Path, params: CfdParams | None = None, *,
             progress: ProgressCallback | None = None) -> CfdMetrics:
     """Solve steady laminar flow in the mesh of ``mesh_dir`` and write the results to ``out_dir``:
     ``metrics.json``, ``flow.vtu`` (U m/s, p Pa), ``wall_shear_<patch>.vtp`` (Pa), ``residuals.json``,
+    ``slices.png``/``.vtp`` (|U| on cross-sections along the flow, behind and through the filter),
     the OpenFOAM logs and the case itself (``case/``, its latest time only)."""
     params = params or CfdParams()
     report = progress or (lambda fraction, message: None)
@@ -73,6 +77,10 @@ def run_cfd(mesh_dir: Path, out_dir: Path, params: CfdParams | None = None, *,
         report(0.01, "turning the cells into their polyhedral dual")
         run_tool("polyDualMesh", case, str(DUAL_FEATURE_ANGLE_DEG), "-overwrite", "-concaveMultiCells")
         dual = parse_checkmesh(run_tool("checkMesh", case))
+        if not dual["ok"]:
+            for log in case.glob("log.*"):
+                shutil.copy(log, out_dir / f"dual-{log.name}")
+            write_case(mesh_dir, case, params)  # back to the mesher's cells
         history = _solve(case, params, lambda f, m: report(0.03 + 0.87 * f, m))
         report(0.9, "post-processing")
         latest = _latest_time(case)
@@ -84,11 +92,20 @@ def run_cfd(mesh_dir: Path, out_dir: Path, params: CfdParams | None = None, *,
             shutil.copy(log, out_dir / log.name)
     wall_time = time.perf_counter() - started
     metrics = _metrics(case, latest, params, flows, history, mesh_dir, wall_time)
-    metrics.solver_cells = dual["cells"]
-    metrics.solver_checkmesh_ok = dual["ok"]
+    metrics.solver_mesh = "polyhedral dual" if dual["ok"] else "prisms and tetrahedra"
+    metrics.solver_cells = dual["cells"] if dual["ok"] else parse_checkmesh((mesh_dir / "log.checkMesh").read_text()
+                                                                            if (mesh_dir / "log.checkMesh").is_file()
+                                                                            else "")["cells"]
     if not dual["ok"]:
-        metrics.warnings.append(f"checkMesh failed {dual['failed_checks']} checks on the dual mesh; see log.checkMesh")
+        metrics.warnings.append(
+            f"solved on the mesher's prisms and tetrahedra: their polyhedral dual failed {dual['failed_checks']} "
+            "checkMesh checks (dual-log.checkMesh); OpenFOAM's pressure there reads up to ~8 % high")
     _export_vtk(case, latest, out_dir, params.density_kg_m3)
+    flow_slices_figure(out_dir / "flow.vtu", out_dir / "slices.png", out_dir / "slices.vtp",
+                       origin_mm=metrics.slices["origin_mm"], axis=metrics.slices["axis"],
+                       stations_mm=metrics.slices["stations_mm"],
+                       title=f"|U| on cross-sections, mm along the flow from the "
+                       f"{'filter apex' if metrics.stagnation_length_mm is not None else 'inlets'}")
     (out_dir / "residuals.json").write_text(json.dumps(history))
     (out_dir / "metrics.json").write_text(metrics.model_dump_json(indent=2))
     report(1.0, f"{'converged' if metrics.converged else 'NOT converged'} in {metrics.iterations} iterations")
@@ -198,11 +215,16 @@ def _metrics(case: Path, latest: str, params: CfdParams, flows: dict[str, float]
         across = np.linalg.norm(centres - apex_m - np.outer(along, downstream), axis=1)
         region = (along > -report["filter_length_mm"] * 1e-3) & (along < STAGNATION_REACH_MM * 1e-3) & (
             across < report["filter_radius_mm"] * 1e-3)
+        origin_mm = apex_m * 1e3
+        stations = [round(-f * report["filter_length_mm"], 1) for f in (0.8, 0.5, 0.2)] + [5.0, 15.0]
     else:
         inlet_centre = sum(face_centres[n].mean(axis=0) * q for n, q in flows.items()) / total
         outlet_centre = np.mean([face_centres[n].mean(axis=0) for n in outlets], axis=0)
         downstream = (outlet_centre - inlet_centre) / np.linalg.norm(outlet_centre - inlet_centre)
         region = np.ones(len(centres), bool)
+        origin_mm = inlet_centre * 1e3
+        span = float(np.linalg.norm(outlet_centre - inlet_centre)) * 1e3
+        stations = [round(f * span, 1) for f in (0.1, 0.3, 0.5, 0.7, 0.9)]
     recirculating = region & (velocity @ downstream < 0)
     shear = {}
     for path in sorted((case / "postProcessing").glob("shear_*")):
@@ -225,7 +247,9 @@ def _metrics(case: Path, latest: str, params: CfdParams, flows: dict[str, float]
         recirculation_volume_mm3=float(volumes[recirculating].sum() * 1e9),
         wss_pa=shear, inlet_flows_l_min=flows, viscosity_model=params.viscosity_model, cores=params.cores,
         wall_time_s=round(wall_time, 2), core_hours=round(wall_time * params.cores / 3600, 5),
-        inflow_m3_s=float(inflow), inflow_check_l_min=float(inflow / L_PER_MIN), warnings=warnings,
+        inflow_m3_s=float(inflow), warnings=warnings,
+        slices={"origin_mm": [round(float(c), 4) for c in origin_mm], "axis": [round(float(c), 6) for c in downstream],
+                "stations_mm": stations},
     )
 
 

@@ -179,7 +179,7 @@ def _to_polymesh(out_dir: Path) -> tuple[dict, dict[str, int]]:
     write_minimal_system(case)
     msh = out_dir / "mesh_foam.msh"
     try:
-        run_tool("gmshToFoam", case, str(msh))
+        run_tool("gmshToFoam", case, str(msh.resolve()))
         boundary = case / "constant" / "polyMesh" / "boundary"
         present = _patch_sizes(boundary)
         set_patch_types(boundary, {name: ("wall" if name in WALL_PATCHES else "patch") for name in present})

@@ -7,6 +7,8 @@
   OpenGL context, which servers and CI machines lack).
 - :func:`mesh_figure`: a CFD volume mesh cut by a coronal plane, whole and magnified at the filter
   and at the wall, cells coloured by kind (prism layers, tetrahedra), holes where the wires are.
+- :func:`flow_slices_figure`: velocity magnitude on cross-sections at stations along an axis (the
+  reference paper's Fig. 11), from a flow VTU, also written as VTP.
 
 Views follow the radiological convention: the patient's right is on the left of the picture.
 """
@@ -124,25 +126,11 @@ def mesh_figure(vtu_path: str | Path, path: str | Path, *, point_mm=None, title:
     """Write a PNG of the volume mesh cut by the coronal plane through ``point_mm`` (default: the mesh's
     centre): the whole cut, a 6 mm window around the point and a 2 mm window on the wall level with it."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
-    from vtkmodules.vtkCommonDataModel import vtkPlane
-    from vtkmodules.vtkFiltersCore import vtkCutter
-    from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
-    reader = vtkXMLUnstructuredGridReader()
-    reader.SetFileName(str(vtu_path))
-    reader.Update()
-    grid = reader.GetOutput()
+    grid = _read_grid(vtu_path)
     low, high = np.array(grid.GetBounds()[0::2]), np.array(grid.GetBounds()[1::2])
     point = (low + high) / 2 if point_mm is None else np.asarray(point_mm, float)
-    plane = vtkPlane()
-    plane.SetOrigin(*point)
-    plane.SetNormal(0.0, 1.0, 0.0)
-    cutter = vtkCutter()
-    cutter.SetInputData(grid)
-    cutter.SetCutFunction(plane)
-    cutter.GenerateTrianglesOff()
-    cutter.Update()
-    cut = cutter.GetOutput()
+    cut = _cut(grid, point, (0.0, 1.0, 0.0))
     xyz = vtk_to_numpy(cut.GetPoints().GetData())
     offsets = vtk_to_numpy(cut.GetPolys().GetOffsetsArray())
     connectivity = vtk_to_numpy(cut.GetPolys().GetConnectivityArray())
@@ -173,3 +161,82 @@ def mesh_figure(vtu_path: str | Path, path: str | Path, *, point_mm=None, title:
     figure.suptitle(title or "volume mesh")
     figure.tight_layout(rect=(0, 0.05, 1, 1))
     return _save(figure, path)
+
+
+def _read_grid(vtu_path: str | Path):
+    from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
+
+    reader = vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(vtu_path))
+    reader.Update()
+    return reader.GetOutput()
+
+
+def _cut(grid, point, normal):
+    """The grid cut by the plane through ``point`` with ``normal`` (same units): polygons and their cell data."""
+    from vtkmodules.vtkCommonDataModel import vtkPlane
+    from vtkmodules.vtkFiltersCore import vtkCutter
+
+    plane = vtkPlane()
+    plane.SetOrigin(*point)
+    plane.SetNormal(*normal)
+    cutter = vtkCutter()
+    cutter.SetInputData(grid)
+    cutter.SetCutFunction(plane)
+    cutter.GenerateTrianglesOff()
+    cutter.Update()
+    return cutter.GetOutput()
+
+
+def flow_slices_figure(vtu_path: str | Path, png_path: str | Path, vtp_path: str | Path, *, origin_mm, axis,
+                       stations_mm, title: str = "") -> Path:
+    """Cross-sections of |U| (m/s) of a flow VTU (in metres) at ``stations_mm`` along ``axis`` from ``origin_mm``;
+    a PNG of them side by side (one colour scale, mm on the axes) and the slices as one VTP (mm)."""
+    from vtkmodules.util.numpy_support import numpy_to_vtk, vtk_to_numpy
+    from vtkmodules.vtkFiltersCore import vtkAppendPolyData
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
+
+    grid = _read_grid(vtu_path)
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    helper = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    origin = np.asarray(origin_mm, float)
+    cuts, panels = vtkAppendPolyData(), []
+    for index, station in enumerate(stations_mm):
+        centre = origin + station * axis
+        cut = _cut(grid, centre * 1e-3, axis)
+        if cut.GetNumberOfCells() == 0:
+            continue
+        points = vtk_to_numpy(cut.GetPoints().GetData()) * 1e3
+        cut.GetPoints().SetData(numpy_to_vtk(points.copy(), deep=True))
+        speed = np.linalg.norm(vtk_to_numpy(cut.GetCellData().GetArray("U")), axis=1)
+        tag = numpy_to_vtk(np.full(cut.GetNumberOfCells(), index, np.int32), deep=True)
+        tag.SetName("station")
+        cut.GetCellData().AddArray(tag)
+        cuts.AddInputData(cut)
+        offsets = vtk_to_numpy(cut.GetPolys().GetOffsetsArray())
+        connectivity = vtk_to_numpy(cut.GetPolys().GetConnectivityArray())
+        local = np.column_stack([(points - centre) @ e1, (points - centre) @ e2])
+        panels.append((station, [local[connectivity[a:b]] for a, b in zip(offsets[:-1], offsets[1:], strict=True)],
+                       speed))
+    cuts.Update()
+    writer = vtkXMLPolyDataWriter()
+    writer.SetFileName(str(vtp_path))
+    writer.SetInputData(cuts.GetOutput())
+    writer.Write()
+    top = max((p[2].max() for p in panels), default=1.0)
+    figure, axes = plt.subplots(1, max(1, len(panels)), figsize=(3.2 * max(1, len(panels)), 3.8), squeeze=False)
+    for plot, (station, polygons, speed) in zip(axes[0], panels, strict=False):
+        collection = PolyCollection(polygons, array=speed, cmap="viridis", edgecolors="none")
+        collection.set_clim(0, top)
+        plot.add_collection(collection)
+        plot.autoscale_view()
+        plot.set_aspect("equal")
+        plot.set_title(f"{station:+.0f} mm")
+        plot.set_xlabel("mm")
+    if panels:
+        figure.colorbar(collection, ax=axes[0].tolist(), label="|U| (m/s)", shrink=0.8)
+    figure.suptitle(title or "velocity magnitude on cross-sections")
+    return _save(figure, png_path)
