@@ -175,5 +175,7 @@ def parse_checkmesh(output: str) -> dict:
         "mean_non_orthogonality_deg": number(r"non-orthogonality Max:\s*{NUMBER}\s+average:\s*({NUMBER})"),
         "max_skewness": number(r"Max skewness = ({NUMBER})"),
         "max_aspect_ratio": number(r"Max aspect ratio = ({NUMBER})"),
-        "min_volume": number(r"Min volume = ({NUMBER})"),
+        "min_volume": number(r"Min volume = ({NUMBER})", number(r"Minimum negative volume: ({NUMBER})")),
+        "negative_volume_cells": int(number(r"Number of negative volume cells: (\d+)")),
+        "open_cells": int(number(r"number of open cells (\d+)")),
     }

@@ -8,6 +8,7 @@ worker runs the same functions, one task per stage.
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -177,16 +178,25 @@ def _tangent_at_cap(centerline: Centerline, end: BranchEnd, cap: Cap) -> np.ndar
     return centerline_tangent_at(centerline.branch(end.branch).points_mm, cap.centre_mm, radius_mm=end.radius_mm)
 
 
-def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCallback | None = None) -> dict:
+def run_demo(out_dir: Path, *, anatomy: str = "idealized", design_name: str = "g2x-like",
+             progress: ProgressCallback | None = None) -> dict:
     """Every stage that exists, in process, on a built-in phantom; returns a summary with timings.
 
     Writes under ``out_dir``: the phantom (``dicom/``, ``truth.nrrd``, ``phantom.json``),
     ``label.nrrd``, ``segmentation.png``, ``centerline.vtp``, ``measurements.json``, the capped
-    ``surface.vtp`` / ``surface.stl`` with ``surface.json`` and ``surface.png``, and ``summary.json``.
+    ``surface.vtp`` / ``surface.stl`` with ``surface.json`` and ``surface.png``, then the filter
+    placed (``placement/``, against a rigid wall: the elastic wall does not converge everywhere
+    yet), the mesh around it (``mesh/``, with ``mesh.png``), the flow through it (``flow/``, with
+    ``slices.png``), and ``summary.json``.
     """
+    from ivccommon.cfd import run_cfd
+    from ivccommon.devices.model import catalog_design
     from ivccommon.imaging.io import read_volume, write_volume
     from ivccommon.imaging.phantom import make_phantom, write_phantom
+    from ivccommon.meshing import build_volume_mesh
+    from ivccommon.placement.deploy import write_placement
     from ivccommon.report.figures import segmentation_figure, surface_figure
+    from ivccommon.schemas import CfdParams, MeshParams, PlacementParams, VesselWallParams
     from ivccommon.surface.centerline import write_centerline
     from ivccommon.surface.mesh import write_surface
 
@@ -202,32 +212,47 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCal
     phantom = make_phantom(anatomy, "patient")
     paths = write_phantom(phantom, out_dir, image_format="dicom")
     timed("phantom", start)
-    report(0.2, "phantom written as a DICOM series")
+    report(0.05, "phantom written as a DICOM series")
 
     start = time.perf_counter()
     volume = read_volume(paths["ct"])
     timed("read_dicom", start)
     seeds = [phantom.info.seeds["ivc_infrarenal"]]
     start = time.perf_counter()
-    label = segment(volume, SegmentationParams(seeds_mm=seeds), progress=lambda f, m: report(0.3 + 0.3 * f, m))
+    label = segment(volume, SegmentationParams(seeds_mm=seeds), progress=lambda f, m: report(0.05 + 0.1 * f, m))
     timed("segment", start)
     write_volume(label, out_dir / "label.nrrd")
     segmentation_figure(volume, label, out_dir / "segmentation.png", point_mm=seeds[0])
 
     start = time.perf_counter()
     params = SurfaceParams()
-    found = find_centerline(label, params.centerline, progress=lambda f, m: report(0.6 + 0.1 * f, m))
+    found = find_centerline(label, params.centerline, progress=lambda f, m: report(0.15 + 0.03 * f, m))
     timed("centerline", start)
     write_centerline(found.centerline, out_dir / "centerline.vtp")
     (out_dir / "measurements.json").write_text(found.measurements.model_dump_json(indent=2))
     start = time.perf_counter()
-    result = build_surface(label, params, progress=lambda f, m: report(0.7 + 0.25 * f, m),
+    result = build_surface(label, params, progress=lambda f, m: report(0.18 + 0.07 * f, m),
                            centerline=found.centerline, truth=phantom.truth)
     timed("surface", start)
     for suffix in (".vtp", ".stl"):
         write_surface(result.surface, out_dir / f"surface{suffix}")
     (out_dir / "surface.json").write_text(result.quality.model_dump_json(indent=2))
     surface_figure(result.surface, out_dir / "surface.png", title=f"{anatomy} phantom, vessel surface")
+
+    start = time.perf_counter()
+    placed = place(result.surface, found.centerline, found.measurements, catalog_design(design_name),
+                   PlacementParams(wall=VesselWallParams(deformable=False)),
+                   progress=lambda f, m: report(0.25 + 0.25 * f, f"placing {design_name}: {m}"))
+    timed("place", start)
+    write_placement(placed, out_dir / "placement")
+    start = time.perf_counter()
+    mesh = build_volume_mesh(placed.vessel_surface, out_dir / "mesh", MeshParams(), deployed=placed.deployed,
+                             progress=lambda f, m: report(0.5 + 0.15 * f, f"mesh: {m}"))
+    timed("mesh", start)
+    start = time.perf_counter()
+    flow = run_cfd(out_dir / "mesh", out_dir / "flow", CfdParams(cores=min(2, os.cpu_count() or 1)),
+                   progress=lambda f, m: report(0.65 + 0.35 * f, f"flow: {m}"))
+    timed("cfd", start)
 
     truth_mm3 = phantom.truth.foreground_volume_mm3
     summary = {
@@ -245,11 +270,21 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", progress: ProgressCal
         "infrarenal_ivc": found.measurements.infrarenal.model_dump(),
         "infrarenal_ivc_truth": {"major_axis_mm": phantom.info.dimensions.ivc_major_axis_mm,
                                  "minor_axis_mm": phantom.info.dimensions.ivc_minor_axis_mm},
+        "placement": {"filter": design_name, "tilt_deg": placed.result.tilt_deg,
+                      "max_wall_penetration_mm": placed.result.max_wall_penetration_mm,
+                      "legs_in_contact": placed.result.legs_in_contact, "warnings": placed.result.warnings},
+        "mesh": {"cells": mesh.cells.total, "checkmesh_ok": mesh.checkmesh_ok, "layer_coverage": mesh.layer_coverage,
+                 "filter_kept_share": mesh.filter_kept_share},
+        "flow": {"converged": flow.converged, "iterations": flow.iterations, "pressure_drop_pa": flow.pressure_drop_pa,
+                 "stagnation_length_mm": flow.stagnation_length_mm, "max_velocity_m_s": flow.max_velocity_m_s,
+                 "warnings": flow.warnings},
         "warnings": found.measurements.warnings,
         "seconds": seconds,
         "outputs": {name: str(out_dir / name) for name in
                     ("dicom", "truth.nrrd", "phantom.json", "label.nrrd", "segmentation.png", "centerline.vtp",
-                     "measurements.json", "surface.vtp", "surface.stl", "surface.json", "surface.png")},
+                     "measurements.json", "surface.vtp", "surface.stl", "surface.json", "surface.png",
+                     "placement/placement.json", "mesh/mesh.json", "mesh/mesh.png", "flow/metrics.json",
+                     "flow/slices.png", "flow/flow.vtu")},
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     report(1.0, "done")

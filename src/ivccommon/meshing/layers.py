@@ -91,6 +91,16 @@ class PrismLayers:
     rims: dict[str, np.ndarray]
 
     @property
+    def thinnest_count(self) -> int:
+        """Stacks thinned below MIN_THICKNESS_SHARE (the last resort at tight bumps or folds)."""
+        return int(np.count_nonzero(self.thickness_mm < MIN_THICKNESS_SHARE * self.full_thickness_mm * 0.999))
+
+    @property
+    def thinnest_at_mm(self) -> list[float]:
+        """Where the thinnest stack stands, mm (rounded)."""
+        return self.points_mm[0][int(np.argmin(self.thickness_mm))].round(1).tolist()
+
+    @property
     def n_layers(self) -> int:
         return self.points_mm.shape[0] - 1
 

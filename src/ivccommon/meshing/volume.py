@@ -23,7 +23,7 @@ import numpy as np
 
 from ivccommon.devices.model import DeployedFilter
 from ivccommon.errors import InvalidInputError
-from ivccommon.meshing.core import FILTER, MixedMesh, mesh_core
+from ivccommon.meshing.core import FILTER, MeshingError, MixedMesh, mesh_core
 from ivccommon.meshing.filter import (
     filter_hole,
     lumen_depth,
@@ -31,7 +31,7 @@ from ivccommon.meshing.filter import (
     wire_cell_mm,
     wires_to_keep,
 )
-from ivccommon.meshing.layers import grow_layers
+from ivccommon.meshing.layers import MIN_THICKNESS_SHARE, grow_layers
 from ivccommon.openfoam import parse_checkmesh, run_tool, set_patch_types, write_minimal_system
 from ivccommon.report.figures import mesh_figure
 from ivccommon.schemas import MeshCellCounts, MeshParams, MeshReport, RemeshParams
@@ -107,6 +107,11 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
     report(0.8, "converting to OpenFOAM and checking")
     check, patch_faces = _to_polymesh(out_dir)
     lap("openfoam")
+    if check["negative_volume_cells"] or check["open_cells"]:
+        raise MeshingError(
+            f"checkMesh found {check['negative_volume_cells']} inverted and {check['open_cells']} open cells (see "
+            f"{out_dir / 'log.checkMesh'}); {layers.thinnest_count} prism stacks had to be thinned below "
+            f"{MIN_THICKNESS_SHARE:.0%} of the full stack, near {layers.thinnest_at_mm}: the wall is folded there")
     coverage, area = layers.coverage()
     first = layers.first_layer_heights_mm()
     counts = check["counts"]
