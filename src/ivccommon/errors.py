@@ -23,3 +23,7 @@ class SeedError(InvalidInputError):
 
 class EmptyResultError(IvcError):
     """A stage produced nothing (for example no surface in an empty label map)."""
+
+
+class MeshingError(IvcError):
+    """The volume mesher failed on this geometry; the message says where."""

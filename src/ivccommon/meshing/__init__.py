@@ -1,6 +1,6 @@
-"""CFD volume meshes of the vessel lumen: prism boundary layers and tetrahedra (a deployed filter is to come)."""
+"""CFD volume meshes of the vessel lumen less a deployed filter: prism boundary layers and tetrahedra."""
 
-from ivccommon.meshing.core import MeshingError
+from ivccommon.errors import MeshingError
 from ivccommon.meshing.volume import build_volume_mesh
 
 __all__ = ["MeshingError", "build_volume_mesh"]

@@ -20,7 +20,7 @@ from pathlib import Path
 import gmsh
 import numpy as np
 
-from ivccommon.errors import IvcError
+from ivccommon.errors import MeshingError
 from ivccommon.meshing.filter import FilterHole
 from ivccommon.meshing.layers import PrismLayers
 from ivccommon.schemas import MeshParams
@@ -31,10 +31,6 @@ FLUID = "fluid"
 FILTER = "filter"
 SIZE_GRADIENT = 0.3
 """Growth of the tetrahedra's size away from the filter, mm per mm."""
-
-
-class MeshingError(IvcError):
-    """The volume mesher failed on this geometry; the message says where."""
 
 
 @dataclass(eq=False)

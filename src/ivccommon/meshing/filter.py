@@ -33,10 +33,11 @@ from vtkmodules.vtkFiltersCore import vtkImplicitPolyDataDistance
 
 from ivccommon.devices.export import design_surface, moved_design, refined_design
 from ivccommon.devices.model import DeployedFilter, FilterDesign, contact_pairs, describe_validation_error
-from ivccommon.errors import InvalidInputError
+from ivccommon.errors import InvalidInputError, MeshingError
 from ivccommon.meshing.layers import Obstacles, PrismLayers
 from ivccommon.schemas import RemeshParams
 from ivccommon.surface.mesh import SurfaceMesh, to_polydata
+from ivccommon.surface.reconstruction import is_closed_manifold
 from ivccommon.surface.remeshing import remesh_isotropic
 
 WIRE_CELLS_ACROSS = 4
@@ -214,12 +215,28 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     largest = max(m.section.size_mm for m in design.members)
     sides = min(64, max(8, math.ceil(math.pi * largest / cell_mm)))
     swept = design_surface(trimmed, segments=sides, simplify_mm=None)
-    even = remesh_isotropic(swept, RemeshParams(target_edge_mm=max(cell_mm, 0.051), iterations=5,
-                                                feature_angle_deg=60.0))
+    even = _evened(swept, cell_mm)
     surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
     nodes = np.array(list(design.nodes.values()))  # device frame: z along the axis from the apex
     return FilterHole(surface, cell_mm, float(total), float(kept), tuple(cut), float(np.ptp(nodes[:, 2])),
                       float(np.hypot(nodes[:, 0], nodes[:, 1]).max()))
+
+
+def _evened(swept: SurfaceMesh, cell_mm: float) -> SurfaceMesh:
+    """The swept union remeshed to ``cell_mm`` by MeshLab, without triangles that repeat a vertex (MeshLab
+    leaves a few, and Gmsh refuses them); a slightly different target is tried when that leaves a hole."""
+    for attempt in range(3):
+        target = max(cell_mm, 0.051) * (1 - 0.04 * attempt)
+        even = remesh_isotropic(swept, RemeshParams(target_edge_mm=target, iterations=5, feature_angle_deg=60.0))
+        faces = even.faces
+        proper = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+        if proper.all():
+            return even
+        cleaned = SurfaceMesh(even.vertices_mm, faces[proper], even.face_patch[proper], even.patch_names)
+        if is_closed_manifold(cleaned):
+            return cleaned
+    raise MeshingError(f"the filter's wire surface could not be remeshed to {cell_mm:.3f} mm without degenerate "
+                       "triangles")
 
 
 def _runs(keep: np.ndarray) -> list[tuple[int, int]]:

@@ -22,8 +22,8 @@ import meshio
 import numpy as np
 
 from ivccommon.devices.model import DeployedFilter
-from ivccommon.errors import InvalidInputError
-from ivccommon.meshing.core import FILTER, MeshingError, MixedMesh, mesh_core
+from ivccommon.errors import InvalidInputError, MeshingError
+from ivccommon.meshing.core import FILTER, MixedMesh, mesh_core
 from ivccommon.meshing.filter import (
     filter_hole,
     lumen_depth,
