@@ -45,6 +45,8 @@ WIRE_CELLS_ACROSS = 4
 DEPLOYED_JSON = "filter_deployed.json"
 CROSSING_SHARE = 0.5
 """Two wires whose centrelines come nearer than this share of the distance their sections need cross."""
+RETRY_SHRINK = 0.06
+"""Each new attempt at the wire surface evens it out at this share less of the wire cell."""
 MIN_PIECE_DIAMETERS = 4
 """A piece of wire left by the cut shorter than this many wire diameters is dropped."""
 
@@ -188,9 +190,11 @@ def wires_to_keep(deployed: DeployedFilter, depth: LumenDepth, *, cell_mm: float
 
 
 def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarray], *, gap_mm: float,
-                cell_mm: float) -> FilterHole:
+                cell_mm: float, attempt: int = 0) -> FilterHole:
     """Sweep the deployed wires at ``cell_mm``, cut where their surface comes within ``gap_mm`` of the
     layers' top (``room``, see :func:`room_above_layers`), even the surface out, move it to the vessel.
+    A later ``attempt`` evens it out at a smaller size (MeshLab's result where wires touch differs, and
+    Gmsh may refuse one of them for intersecting facets).
     Check the filter first with :func:`wires_to_keep`."""
     design, rotation, origin = _device_design(deployed, cell_mm)
     members, cut, total, kept = [], [], 0.0, 0.0
@@ -215,7 +219,7 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     largest = max(m.section.size_mm for m in design.members)
     sides = min(64, max(8, math.ceil(math.pi * largest / cell_mm)))
     swept = design_surface(trimmed, segments=sides, simplify_mm=None)
-    even = _evened(swept, cell_mm)
+    even = _evened(swept, cell_mm * (1 - RETRY_SHRINK * attempt))
     surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
     nodes = np.array(list(design.nodes.values()))  # device frame: z along the axis from the apex
     return FilterHole(surface, cell_mm, float(total), float(kept), tuple(cut), float(np.ptp(nodes[:, 2])),

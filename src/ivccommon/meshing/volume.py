@@ -49,6 +49,8 @@ layers thin, and where they still come nearer, the wires are cut)."""
 KEEP_STACK_SHARE = 0.5
 """Wires stay in the mesh where at least this share of the layer stack (plus the gap) fits under them."""
 KEPT_WARNING = 0.9
+FILTER_ATTEMPTS = 5
+"""Wire surfaces tried (each evened out a little finer) before Gmsh's refusal of the core is final."""
 
 
 def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | None = None, *,
@@ -92,14 +94,22 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
                                   + gap)
     layers = grow_layers(surface, params, obstacles, gap_mm=gap)
     lap("layers")
-    hole = None
-    if deployed is not None:
-        report(0.25, f"sweeping the filter's wires at {cell:.3f} mm")
-        hole = filter_hole(deployed, room_above_layers(depth, layers), gap_mm=gap, cell_mm=cell)
-        write_surface(hole.surface, out_dir / "filter_meshed.vtp")
-        lap("filter")
-    report(0.3, "meshing the core with tetrahedra")
-    mixed = mesh_core(layers, params, out_dir=out_dir, threads=threads, hole=hole)
+    hole, attempts = None, 1 if deployed is None else FILTER_ATTEMPTS
+    for attempt in range(attempts):
+        if deployed is not None:
+            report(0.25, f"sweeping the filter's wires at {cell:.3f} mm" + (f" (attempt {attempt + 1})"
+                                                                              if attempt else ""))
+            hole = filter_hole(deployed, room_above_layers(depth, layers), gap_mm=gap, cell_mm=cell,
+                               attempt=attempt)
+            write_surface(hole.surface, out_dir / "filter_meshed.vtp")
+            lap("filter")
+        report(0.3, "meshing the core with tetrahedra")
+        try:
+            mixed = mesh_core(layers, params, out_dir=out_dir, threads=threads, hole=hole)
+            break
+        except MeshingError:
+            if attempt == attempts - 1:
+                raise
     lap("core")
     report(0.7, "writing VTU")
     write_vtu(mixed, out_dir / "mesh.vtu")
@@ -126,7 +136,7 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
                  "filter_apex_mm": [round(float(c), 4) for c in deployed.node_positions_mm[deployed.design.apex]],
                  "filter_axis": [round(float(c), 6) for c in np.asarray(deployed.axis) / np.linalg.norm(deployed.axis)],
                  "filter_length_mm": round(hole.length_mm, 3), "filter_radius_mm": round(hole.radius_mm, 3),
-                 "filter_cell_mm": round(hole.cell_mm, 4),
+                 "filter_cell_mm": round(hole.cell_mm, 4), "filter_surface_attempts": attempt + 1,
                  "filter_gap_mm": gap, "filter_wire_length_mm": round(hole.wire_length_mm, 2),
                  "filter_kept_share": round(hole.kept_share, 4), "filter_cut_members": list(hole.cut_members)}
         if hole.kept_share < KEPT_WARNING:
