@@ -27,8 +27,8 @@ def request_placement(body: PlacementRequest, request: Request, response: Respon
 
     The job's artifacts are `placement.json`, `filter_deployed.vtp`/`.stl`/`.json` and `vessel_deformed.vtp`,
     then `mesh.json`, `polyMesh.zip` (OpenFOAM, m), `mesh.vtu` and `mesh.msh` (mm), `filter_meshed.vtp`,
-    `log.checkMesh` and `mesh.png`, then `metrics.json`, `flow.vtu`, `wall_shear_*.vtp`, `slices.png`/`.vtp`, `residuals.json` and
-    `log.simpleFoam` (kept also when the solver fails).
+    `log.checkMesh` and `mesh.png`, then `metrics.json`, `flow.vtu`, `wall_shear_*.vtp`, `slices.png`/`.vtp`,
+    `residuals.json` and the solver's logs `cfd-log.*` (kept also when the solver fails).
     """
     source = get_owned(session, Job, body.segmentation_job_id, tenant)
     if source.kind != "segmentation":
