@@ -93,9 +93,6 @@ def run_cfd(mesh_dir: Path, out_dir: Path, params: CfdParams | None = None, *,
     wall_time = time.perf_counter() - started
     metrics = _metrics(case, latest, params, flows, history, mesh_dir, wall_time)
     metrics.solver_mesh = "polyhedral dual" if dual["ok"] else "prisms and tetrahedra"
-    metrics.solver_cells = dual["cells"] if dual["ok"] else parse_checkmesh((mesh_dir / "log.checkMesh").read_text()
-                                                                            if (mesh_dir / "log.checkMesh").is_file()
-                                                                            else "")["cells"]
     if not dual["ok"]:
         metrics.warnings.append(
             f"solved on the mesher's prisms and tetrahedra: their polyhedral dual failed {dual['failed_checks']} "
@@ -247,7 +244,7 @@ def _metrics(case: Path, latest: str, params: CfdParams, flows: dict[str, float]
         recirculation_volume_mm3=float(volumes[recirculating].sum() * 1e9),
         wss_pa=shear, inlet_flows_l_min=flows, viscosity_model=params.viscosity_model, cores=params.cores,
         wall_time_s=round(wall_time, 2), core_hours=round(wall_time * params.cores / 3600, 5),
-        inflow_m3_s=float(inflow), warnings=warnings,
+        inflow_m3_s=float(inflow), solver_cells=len(velocity), warnings=warnings,
         slices={"origin_mm": [round(float(c), 4) for c in origin_mm], "axis": [round(float(c), 6) for c in downstream],
                 "stations_mm": stations},
     )
