@@ -226,7 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
     cfd.add_argument("mesh_dir", type=Path, help="a mesh directory with polyMesh/ (and mesh.json)")
     cfd.add_argument("--out", type=Path, required=True, metavar="RESULT_DIR", help="output directory")
     cfd.add_argument("--flow", action="append", default=[], metavar="PATCH=L_PER_MIN",
-                     help="flow into an inlet patch, L/min (repeat; default by name: renal 0.75, iliac 0.6, other 1.2)")
+                     help="flow into an inlet patch, L/min (repeat; default by name: renal 0.75, iliac 0.6, "
+                     "other 1.2), or a fixed flow out of an outlet* patch (default: a fixed pressure)")
     add_model_options(cfd, CfdParams)
     return parser
 
@@ -320,7 +321,9 @@ def _cfd(args: argparse.Namespace) -> None:
         except ValueError:
             raise InvalidInputError(f"--flow takes PATCH=L_PER_MIN, got {item!r}") from None
     params = model_from_options(CfdParams, args)
-    params = params.model_copy(update={"inlet_flows_l_min": flows})
+    params = params.model_copy(update={
+        "inlet_flows_l_min": {n: q for n, q in flows.items() if not n.startswith("outlet")},
+        "outlet_flows_l_min": {n: q for n, q in flows.items() if n.startswith("outlet")}})
     progress = Progress("cfd")
     metrics = run_cfd(args.mesh_dir, args.out, params, progress=progress)
     progress.done(f"{'converged' if metrics.converged else 'NOT converged'} in {metrics.iterations} iterations, "

@@ -408,8 +408,13 @@ class CfdParams(BaseModel):
     inlet_flows_l_min: dict[str, float] = Field(
         default_factory=dict, description="inlet patch -> flow rate, L/min; inlets not given get the default "
         "for their name (renal 0.75, iliac 0.6, any other inlet 1.2)")
+    outlet_flows_l_min: dict[str, float] = Field(
+        default_factory=dict, description="outlet patch -> fixed outflow, L/min; outlets not given keep a fixed "
+        "pressure of 0. If every outlet is given, their sum must equal the inflow")
     residual: float = Field(1e-4, gt=0, le=1e-2, description="initial residual of p and U to stop at")
     max_iterations: int = Field(3000, ge=10, le=100000)
+    relaxation: float = Field(0.9, gt=0, le=1, description="under-relaxation of every SIMPLEC equation (1: none); "
+                              "lower it where the solution oscillates or diverges")
     cores: int = Field(1, ge=1, le=256, description="MPI processes (decomposePar and mpirun when > 1)")
 
 

@@ -1,8 +1,10 @@
-"""The OpenFOAM case for steady laminar blood flow: simpleFoam from a potentialFoam start.
+"""The OpenFOAM case for steady laminar blood flow: simpleFoam from rest (see ``solve`` for why not potentialFoam).
 
 Boundary conditions: each inlet a flow rate (``flowRateInletVelocity``, a flat profile of that
 volumetric flux), each outlet a fixed pressure 0 (``inletOutlet`` velocity, so backflow enters
-with zero velocity), every wall patch (the vessel and the filter) no-slip. Newtonian viscosity or
+with zero velocity) or, where asked, a fixed outflow (``flowRateOutletVelocity``; when every outlet
+is fixed, the flows must balance and the pressure is referenced to 0 in the first cell), every
+wall patch (the vessel and the filter) no-slip. Newtonian viscosity or
 Bird–Carreau. Second-order: linear gradients (cell-limited for U), linearUpwind convection,
 corrected Laplacians (limited to 0.5 on the few strongly non-orthogonal faces a tetrahedral mesh
 near thin wires has). SIMPLEC with a residual target on p and U. Function objects record, every
@@ -60,6 +62,33 @@ def inlet_flows(patches: dict[str, tuple[str, int]], given: dict[str, float]) ->
     return flows
 
 
+BALANCE_TOLERANCE = 1e-3
+"""Largest relative mismatch of inflow and fixed outflow when every outlet's flow is fixed."""
+
+
+def outlet_flows(outlets: list[str], given: dict[str, float], inflow_l_min: float) -> dict[str, float]:
+    """The fixed outflows (L/min) of the outlets named in ``given``; the others keep a fixed pressure.
+
+    Raises InvalidInputError for unknown outlets, non-positive flows, fixed flows that do not balance the
+    inflow when every outlet is fixed, or that leave nothing to the pressure outlets when some are not."""
+    unknown = sorted(set(given) - set(outlets))
+    if unknown:
+        raise InvalidInputError(f"no outlet patch named {', '.join(unknown)}; the mesh's outlets are {outlets}")
+    fixed = {name: float(q) for name, q in given.items()}
+    if any(not q > 0 for q in fixed.values()):
+        raise InvalidInputError(f"outflows must be positive, got {fixed} L/min")
+    total = sum(fixed.values())
+    if len(fixed) == len(outlets) and abs(total - inflow_l_min) > BALANCE_TOLERANCE * inflow_l_min:
+        raise InvalidInputError(
+            f"the flow rates do not balance: {inflow_l_min:.4g} L/min flows in, every outlet's flow is fixed and "
+            f"they take {total:.4g} L/min; make them equal or leave one outlet at a fixed pressure")
+    if fixed and len(fixed) < len(outlets) and total >= inflow_l_min:
+        raise InvalidInputError(
+            f"the fixed outflows ({total:.4g} L/min) take all of the inflow ({inflow_l_min:.4g} L/min) and "
+            "would leave the pressure outlets to draw blood in")
+    return fixed
+
+
 def write_case(mesh_dir: Path, case: Path, params: CfdParams) -> dict[str, float]:
     """Write the case in ``case`` around a copy of ``mesh_dir/polyMesh``; returns the inlet flows (L/min).
 
@@ -78,6 +107,8 @@ def write_case(mesh_dir: Path, case: Path, params: CfdParams) -> dict[str, float
         raise InvalidInputError(f"the mesh needs inlet* and outlet* patches to carry a flow; it has {list(patches)}")
     if others:
         raise InvalidInputError(f"patches {others} are neither walls nor inlets or outlets")
+    fixed_out = outlet_flows(outlets, params.outlet_flows_l_min, sum(flows.values()))
+    pressure_outlets = [n for n in outlets if n not in fixed_out]
     shutil.rmtree(case, ignore_errors=True)
     (case / "constant").mkdir(parents=True)
     (case / "0").mkdir()
@@ -92,12 +123,14 @@ def write_case(mesh_dir: Path, case: Path, params: CfdParams) -> dict[str, float
         f"  {n} {{ type flowRateInletVelocity; volumetricFlowRate constant {q * L_PER_MIN:.10g}; "
         "value uniform (0 0 0); }\n" for n, q in flows.items())
     u_patches += "".join(f"  {n} {{ type inletOutlet; inletValue uniform (0 0 0); value uniform (0 0 0); }}\n"
-                         for n in outlets)
+                         for n in pressure_outlets)
+    u_patches += "".join(f"  {n} {{ type flowRateOutletVelocity; volumetricFlowRate constant {q * L_PER_MIN:.10g}; "
+                         "value uniform (0 0 0); }\n" for n, q in fixed_out.items())
     u_patches += "".join(f"  {n} {{ type noSlip; }}\n" for n in walls)
     write("0/U", "volVectorField", "dimensions [0 1 -1 0 0 0 0];\ninternalField uniform (0 0 0);\n"
           f"boundaryField\n{{\n{u_patches}}}\n")
-    p_patches = "".join(f"  {n} {{ type zeroGradient; }}\n" for n in [*flows, *walls])
-    p_patches += "".join(f"  {n} {{ type fixedValue; value uniform 0; }}\n" for n in outlets)
+    p_patches = "".join(f"  {n} {{ type zeroGradient; }}\n" for n in [*flows, *fixed_out, *walls])
+    p_patches += "".join(f"  {n} {{ type fixedValue; value uniform 0; }}\n" for n in pressure_outlets)
     write("0/p", "volScalarField", "dimensions [0 2 -2 0 0 0 0];\ninternalField uniform 0;\n"
           f"boundaryField\n{{\n{p_patches}}}\n")
     if params.viscosity_model == "newtonian":
@@ -136,12 +169,10 @@ def write_case(mesh_dir: Path, case: Path, params: CfdParams) -> dict[str, float
     write("system/fvSolution", "dictionary",
           "solvers\n{\n"
           "  p { solver GAMG; smoother GaussSeidel; tolerance 1e-8; relTol 0.05; }\n"
-          "  Phi { solver GAMG; smoother GaussSeidel; tolerance 1e-8; relTol 0.01; }\n"
           "  U { solver smoothSolver; smoother symGaussSeidel; tolerance 1e-9; relTol 0.1; }\n}\n"
-          "SIMPLE\n{\n  nNonOrthogonalCorrectors 1;\n  consistent yes;\n"
+          "SIMPLE\n{\n  nNonOrthogonalCorrectors 1;\n  consistent yes;\n  pRefCell 0;\n  pRefValue 0;\n"
           f"  residualControl {{ p {params.residual:g}; U {params.residual:g}; }}\n}}\n"
-          "potentialFlow { nNonOrthogonalCorrectors 3; }\n"
-          "relaxationFactors { equations { U 0.9; \".*\" 0.9; } }\n")
+          f"relaxationFactors {{ equations {{ \".*\" {params.relaxation:g}; }} }}\n")
     if params.cores > 1:
         # Debian's build has no scotch; slabs along z (the vena cava's axis in LPS) keep the interfaces small
         write("system/decomposeParDict", "dictionary", f"numberOfSubdomains {params.cores};\nmethod simple;\n"

@@ -1,7 +1,6 @@
-"""The flow stage: mesh directory -> OpenFOAM case -> potentialFoam -> simpleFoam -> fields and metrics.
+"""The flow stage: mesh directory -> OpenFOAM case -> polyhedral dual -> simpleFoam -> fields and metrics.
 
-potentialFoam gives the start (and the reference direction for recirculation); simpleFoam
-iterates until the initial residuals of p and U fall below the target, in parallel with
+simpleFoam iterates from rest until the initial residuals of p and U fall below the target, in parallel with
 ``decomposePar`` and ``mpirun`` when more than one core is given. The iteration count and
 residuals feed ``progress``. Converged means the residual target was reached *and* the monitored
 pressure drop changed by less than ``LEVEL_TOLERANCE`` over the last tenth of the iterations.
@@ -51,6 +50,7 @@ LEVEL_TOLERANCE = 0.01
 STAGNATION_SHARE = 0.1
 """A point is stagnant where |u| is below this share of the mean outlet velocity."""
 STAGNATION_REACH_MM = 60.0
+ADVICE = "Lower the relaxation (0.9 by default), check the flow rates, or refine the mesh where checkMesh complains."
 RESIDUAL = re.compile(r"Solving for (Ux|Uy|Uz|p), Initial residual = ([^,]+),")
 ITERATION = re.compile(r"^Time = (\d+)\s*$")
 
@@ -129,7 +129,8 @@ def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
         state["seen"].add(field)
         residual = float(value) if value.lower() != "nan" else math.nan
         if not math.isfinite(residual):
-            raise CfdError(f"simpleFoam diverged at iteration {state['iteration']} (residual of {field} is {value})")
+            raise CfdError(f"simpleFoam diverged at iteration {state['iteration']} (residual of {field} is {value}); "
+                           f"the log is log.simpleFoam. {ADVICE}")
         if field == "p":
             history["p"][-1] = residual
             progress(state["iteration"] / params.max_iterations,
@@ -150,7 +151,8 @@ def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
     except FoamError as error:
         log = (case / "log.simpleFoam").read_text() if (case / "log.simpleFoam").is_file() else ""
         if "Floating point exception" in log or "sigFpe" in log or "nan" in log.lower():
-            raise CfdError(f"simpleFoam diverged at iteration {state['iteration']}; see log.simpleFoam") from error
+            raise CfdError(f"simpleFoam diverged at iteration {state['iteration']} (a floating-point exception: "
+                           f"the solution blew up); the log is log.simpleFoam. {ADVICE}") from error
         raise
     history["converged_by_residual"] = "solution converged in" in (case / "log.simpleFoam").read_text()
     return history
