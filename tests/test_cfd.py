@@ -10,13 +10,16 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.integrate import quad
+from scipy.optimize import brentq
 
 from ivccommon.cfd import run_cfd
-from ivccommon.cfd.case import L_PER_MIN
+from ivccommon.cfd.case import L_PER_MIN, write_case
+from ivccommon.cfd.solve import CfdError
 from ivccommon.errors import InvalidInputError
 from ivccommon.meshing import build_volume_mesh
 from ivccommon.openfoam import read_field
-from ivccommon.schemas import CfdParams, MeshParams
+from ivccommon.schemas import CarreauParams, CfdParams, MeshParams
 from ivccommon.surface.primitives import capped_tube
 
 RADIUS_M, LENGTH_MM = 5e-3, 60.0
@@ -44,6 +47,31 @@ def poiseuille(tube_mesh):
     return metrics, out, calls
 
 
+@pytest.fixture(scope="module")
+def carreau(tube_mesh):
+    out = tube_mesh.parent / "carreau"
+    run_cfd(tube_mesh, out, CfdParams(viscosity_model="carreau", inlet_flows_l_min={"inlet": FLOW_M3_S / L_PER_MIN}))
+    return out
+
+
+def carreau_gradient_pa_per_m(params: CarreauParams, flow_m3_s: float, radius_m: float, rho: float) -> float:
+    """Fully developed pipe flow of a Bird–Carreau fluid (Rabinowitsch–Mooney): the wall stress τw whose
+    Q = π R³/τw³ ∫₀^τw τ² γ̇(τ) dτ matches the flow, γ̇(τ) inverting τ = ν(γ̇) γ̇; the gradient is 2 τw / R."""
+
+    def stress(rate):  # kinematic, m²/s²
+        return (params.nu_inf_m2_s + (params.nu0_m2_s - params.nu_inf_m2_s)
+                * (1 + (params.k_s * rate) ** 2) ** ((params.n - 1) / 2)) * rate
+
+    def rate(tau):
+        return brentq(lambda g: stress(g) - tau, 0.0, 1e6, xtol=1e-14) if tau > 0 else 0.0
+
+    def flow(tau_wall):
+        return np.pi * radius_m**3 / tau_wall**3 * quad(lambda t: t**2 * rate(t), 0, tau_wall, epsrel=1e-10)[0]
+
+    tau_wall = brentq(lambda t: flow(t) - flow_m3_s, 1e-9, 1.0, rtol=1e-12)
+    return 2 * tau_wall / radius_m * rho
+
+
 def developed_gradient_pa_per_m(case) -> float:
     """Slope of the cross-section mean pressure from 20 to 50 mm (cell values, volume weighted), Pa/m."""
     latest = max((d for d in case.iterdir() if d.name.isdigit()), key=lambda d: int(d.name))
@@ -62,6 +90,40 @@ def test_the_developed_pressure_gradient_is_hagen_poiseuilles(poiseuille):
     assert metrics.converged and metrics.iterations < 1000
     assert developed_gradient_pa_per_m(out / "case") == pytest.approx(POISEUILLE_PA_PER_M, rel=0.03)
     assert metrics.flux_balance_error < 1e-3
+
+
+def test_carreau_blood_follows_rabinowitsch_mooney(carreau):
+    """Shear-thinning blood in the same tube: the developed gradient within 3 % of the Bird–Carreau pipe-flow
+    solution, which is 2.5 times the Newtonian one at these low shear rates (a model silently left Newtonian fails)."""
+    expected = carreau_gradient_pa_per_m(CarreauParams(), FLOW_M3_S, RADIUS_M, RHO)
+    assert expected > 2 * POISEUILLE_PA_PER_M
+    assert developed_gradient_pa_per_m(carreau / "case") == pytest.approx(expected, rel=0.03)
+    written = json.loads((carreau / "metrics.json").read_text())
+    assert written["viscosity_model"] == "carreau" and written["converged"]
+
+
+def test_a_fixed_outflow_that_balances_gives_the_same_flow(tube_mesh, tmp_path):
+    """Both ends fixed-flux (the pressure referenced in one cell): Poiseuille's gradient again within 3 %."""
+    flow_l_min = FLOW_M3_S / L_PER_MIN
+    metrics = run_cfd(tube_mesh, tmp_path, CfdParams(inlet_flows_l_min={"inlet": flow_l_min},
+                                                     outlet_flows_l_min={"outlet": flow_l_min}))
+    assert metrics.converged
+    assert developed_gradient_pa_per_m(tmp_path / "case") == pytest.approx(POISEUILLE_PA_PER_M, rel=0.03)
+    assert "flowRateOutletVelocity" in (tmp_path / "case" / "0" / "U").read_text()
+
+
+def test_fixed_outflows_that_do_not_balance_are_refused(tube_mesh, tmp_path):
+    with pytest.raises(InvalidInputError, match="do not balance: 1.2 L/min flows in.*take 1 L/min"):
+        write_case(tube_mesh, tmp_path, CfdParams(outlet_flows_l_min={"outlet": 1.0}))
+    with pytest.raises(InvalidInputError, match="no outlet patch named outlet_left"):
+        write_case(tube_mesh, tmp_path, CfdParams(outlet_flows_l_min={"outlet_left": 1.2}))
+
+
+def test_a_divergence_fails_with_what_happened_and_the_log_kept(tube_mesh, tmp_path):
+    """A real blow-up: an absurd 10⁵ L/min with no under-relaxation."""
+    with pytest.raises(CfdError, match=r"diverged at iteration \d+ \(a floating-point exception.*relaxation"):
+        run_cfd(tube_mesh, tmp_path, CfdParams(inlet_flows_l_min={"inlet": 1e5}, relaxation=1.0))
+    assert "sigFpe" in (tmp_path / "log.simpleFoam").read_text()
 
 
 def test_units_velocities_in_metres_per_second_and_pressures_in_pascal(poiseuille):

@@ -1,12 +1,17 @@
 """The worker's stage runner, in process, on a real SQLite database (no broker needed)."""
 
 import importlib
+import shutil
 
 import pytest
 from celery.exceptions import Ignore
+from sqlalchemy import select
 
 from ivccommon.errors import SeedError
-from services.common.db import Job, Study
+from ivccommon.meshing import build_volume_mesh
+from ivccommon.schemas import MeshParams
+from ivccommon.surface.primitives import capped_tube
+from services.common.db import Artifact, Job, Study
 
 
 @pytest.fixture
@@ -23,8 +28,9 @@ def make_job(tasks, **fields) -> str:
                       file_count=1, geometry={})
         session.add(study)
         session.flush()
-        job = Job(tenant="alpha", study_id=study.id, kind="segmentation", stages=["segment", "centerline", "surface"],
-                  request={"segmentation": {"seeds_mm": [[0, 0, 0]]}}, **fields)
+        job = Job(tenant="alpha", study_id=study.id, **{
+            "kind": "segmentation", "stages": ["segment", "centerline", "surface"],
+            "request": {"segmentation": {"seeds_mm": [[0, 0, 0]]}}, **fields})
         session.add(job)
         session.flush()
         return job.id
@@ -76,3 +82,26 @@ def test_progress_is_overall_and_the_last_stage_finishes_the_job(tasks):
     tasks.run_stage(job_id, "surface", lambda context: None)
     job = job_of(tasks, job_id)
     assert (job.state, job.progress) == ("succeeded", 1.0)
+
+
+def test_a_diverging_flow_fails_the_job_with_what_happened_and_keeps_the_solver_log(tasks, tmp_path):
+    """A real simpleFoam blow-up (an absurd 10⁵ L/min with no under-relaxation) on a real mesh in the store."""
+    mesh = tmp_path / "tube"
+    build_volume_mesh(capped_tube(5.0, length_mm=30.0, z0_mm=0.0, edge_mm=1.5), mesh,
+                      MeshParams(size_mm=1.5, layers=3, first_layer_mm=0.2))
+    shutil.make_archive(str(mesh / "polyMesh"), "zip", root_dir=mesh, base_dir="polyMesh")
+    job_id = make_job(tasks, kind="placement", stages=["place", "mesh", "cfd"], stage="cfd", request={
+        "segmentation_job_id": "none", "filter": "g2x-like",
+        "cfd": {"inlet_flows_l_min": {"inlet": 1e5}, "relaxation": 1.0}})
+    with tasks.Session() as session:
+        context = tasks.StageContext(session.get(Job, job_id), "mesh", tmp_path)
+    context.save(mesh / "polyMesh.zip", kind="mesh-openfoam", media_type="application/zip", parameters={})
+    context.save(mesh / "mesh.json", kind="mesh-report", media_type="application/json", parameters={})
+    with pytest.raises(Ignore):
+        tasks.run_stage(job_id, "cfd", tasks._cfd)
+    job = job_of(tasks, job_id)
+    assert job.state == "failed"
+    assert job.error.startswith("cfd: simpleFoam diverged at iteration") and "floating-point exception" in job.error
+    with tasks.Session() as session:
+        kept = {a.filename: a.kind for a in session.scalars(select(Artifact).where(Artifact.job_id == job_id))}
+    assert kept["cfd-log.simpleFoam"] == "cfd-log"
