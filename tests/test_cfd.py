@@ -150,8 +150,9 @@ def test_results_are_written_and_progress_follows_the_iterations(poiseuille):
     for name in ("flow.vtu", "wall_shear_vessel.vtp", "residuals.json", "log.simpleFoam", "log.polyDualMesh",
                  "slices.png", "slices.vtp"):
         assert (out / name).is_file(), name
-    iterations = [m for _, m in calls if m.startswith("iteration")]
+    iterations = [(f, m) for f, m in calls if m.startswith("iteration")]
     assert len(iterations) >= 0.9 * metrics.iterations
+    assert iterations[-1][0] > 0.5  # by residual decades, not by the 3000-iteration budget
     fractions = [f for f, _ in calls]
     assert fractions == sorted(fractions) and fractions[-1] == 1.0
     residuals = json.loads((out / "residuals.json").read_text())

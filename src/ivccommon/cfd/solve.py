@@ -1,9 +1,11 @@
 """The flow stage: mesh directory -> OpenFOAM case -> polyhedral dual -> simpleFoam -> fields and metrics.
 
-simpleFoam iterates from rest until the initial residuals of p and U fall below the target, in parallel with
-``decomposePar`` and ``mpirun`` when more than one core is given. The iteration count and
-residuals feed ``progress``. Converged means the residual target was reached *and* the monitored
-pressure drop changed by less than ``LEVEL_TOLERANCE`` over the last tenth of the iterations.
+simpleFoam iterates from rest until the initial residuals of p and U fall below the target, in
+parallel with ``decomposePar`` and ``mpirun`` when more than one core is given. The iteration count
+and residuals feed ``progress`` (its fraction: the decades the pressure residual has fallen, of those
+to the target, or the share of the iteration budget spent, whichever is larger). Converged means the
+residual target was reached *and* the monitored pressure drop changed by less than
+``LEVEL_TOLERANCE`` over the last tenth of the iterations.
 A divergence (a NaN residual, a floating-point exception) fails with the solver's log kept.
 Results are in SI units (Pa, m/s), lengths in mm, like the rest of the project.
 
@@ -112,7 +114,7 @@ def run_cfd(mesh_dir: Path, out_dir: Path, params: CfdParams | None = None, *,
 def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
     """Run simpleFoam (in parallel when asked); the residual history {iteration: [..], p: [..], U: [..]}."""
     history: dict[str, list] = {"iteration": [], "p": [], "U": []}
-    state = {"iteration": 0, "seen": set()}
+    state = {"iteration": 0, "seen": set(), "fraction": 0.0}
 
     def on_line(line: str) -> None:
         found = ITERATION.match(line)
@@ -133,7 +135,8 @@ def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
                            f"the log is log.simpleFoam. {ADVICE}")
         if field == "p":
             history["p"][-1] = residual
-            progress(state["iteration"] / params.max_iterations,
+            state["fraction"] = max(state["fraction"], _fraction_done(state["iteration"], history["p"], params))
+            progress(state["fraction"],
                      f"iteration {state['iteration']}, residuals p {residual:.2e} U {history['U'][-1]:.2e}")
         else:
             history["U"][-1] = max(history["U"][-1], residual)
@@ -156,6 +159,16 @@ def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
         raise
     history["converged_by_residual"] = "solution converged in" in (case / "log.simpleFoam").read_text()
     return history
+
+
+def _fraction_done(iteration: int, p_residuals: list[float], params: CfdParams) -> float:
+    """How far the solve has come: the larger of the share of the iteration budget spent and the share of the
+    way, in decades, from the first pressure residual down to the target (capped below 1 until it stops)."""
+    first, latest = p_residuals[0], p_residuals[-1]
+    by_residual = 0.0
+    if first > params.residual and latest > 0:
+        by_residual = math.log(first / max(latest, params.residual)) / math.log(first / params.residual)
+    return min(0.99, max(iteration / params.max_iterations, by_residual))
 
 
 def _latest_time(case: Path) -> str:
