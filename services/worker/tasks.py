@@ -104,6 +104,13 @@ class StageContext:
             raise RuntimeError(f"job {owner} has no {kind} artifact")
         return store.copy_out(record.sha256, self.workdir / record.filename)
 
+    def has_artifact(self, kind: str) -> bool:
+        """Whether an earlier stage of this job saved an artifact of ``kind``."""
+        with Session() as session:
+            found = session.scalars(select(Artifact.id).where(
+                Artifact.job_id == self.job_id, Artifact.kind == kind, Artifact.tenant == self.tenant)).first()
+        return found is not None
+
     def save(self, path: Path, *, kind: str, media_type: str, parameters: dict) -> None:
         """Store ``path`` and record it as this job's artifact (replacing one from a retry)."""
         digest, size = store.put_file(path)
@@ -273,6 +280,8 @@ def _cfd(context: StageContext) -> None:
     with zipfile.ZipFile(context.artifact_file("mesh-openfoam")) as archive:
         archive.extractall(mesh)
     shutil.copy(context.artifact_file("mesh-report"), mesh / "mesh.json")
+    if context.has_artifact("filter-deployed"):  # the capture stage takes it from the flow's result
+        shutil.copy(context.artifact_file("filter-deployed"), mesh / "filter_deployed.json")
     out = context.workdir / "cfd"
     parameters = params.model_dump(mode="json")
     try:
@@ -292,6 +301,7 @@ CFD_ARTIFACTS = {
     "wall_shear_*.vtp": ("wall-shear", "application/vnd.vtk.vtp+xml"),
     "slices.vtp": ("flow-slices", "application/vnd.vtk.vtp+xml"),
     "slices.png": ("figure", "image/png"),
+    "boundary_*.vtp": ("flow-boundary", "application/vnd.vtk.vtp+xml"),
     "log.*": ("cfd-log", "text/plain"),  # saved as cfd-log.<tool>
 }
 

@@ -52,6 +52,7 @@ LEVEL_TOLERANCE = 0.01
 STAGNATION_SHARE = 0.1
 """A point is stagnant where |u| is below this share of the mean outlet velocity."""
 STAGNATION_REACH_MM = 60.0
+CARRIED_FROM_MESH = ("mesh.json", "filter_deployed.json")
 ADVICE = "Lower the relaxation (0.9 by default), check the flow rates, or refine the mesh where checkMesh complains."
 RESIDUAL = re.compile(r"Solving for (Ux|Uy|Uz|p), Initial residual = ([^,]+),")
 ITERATION = re.compile(r"^Time = (\d+)\s*$")
@@ -66,7 +67,8 @@ def run_cfd(mesh_dir: Path, out_dir: Path, params: CfdParams | None = None, *,
     """Solve steady laminar flow in the mesh of ``mesh_dir`` and write the results to ``out_dir``:
     ``metrics.json``, ``flow.vtu`` (U m/s, p Pa), ``wall_shear_<patch>.vtp`` (Pa), ``residuals.json``,
     ``slices.png``/``.vtp`` (|U| on cross-sections along the flow, behind and through the filter),
-    the OpenFOAM logs and the case itself (``case/``, its latest time only)."""
+    ``boundary_<inlet|outlet>.vtp``, the mesh's ``mesh.json`` and ``filter_deployed.json`` (for the capture
+    stage), the OpenFOAM logs and the case itself (``case/``, its latest time only)."""
     params = params or CfdParams()
     report = progress or (lambda fraction, message: None)
     mesh_dir, out_dir = Path(mesh_dir), Path(out_dir)
@@ -75,6 +77,9 @@ def run_cfd(mesh_dir: Path, out_dir: Path, params: CfdParams | None = None, *,
     started = time.perf_counter()
     report(0.0, "writing the OpenFOAM case")
     flows = write_case(mesh_dir, case, params)
+    for name in CARRIED_FROM_MESH:  # what later stages (capture) need of the mesh, beside the flow
+        if (mesh_dir / name).is_file():
+            shutil.copy(mesh_dir / name, out_dir / name)
     try:
         report(0.01, "turning the cells into their polyhedral dual")
         run_tool("polyDualMesh", case, str(DUAL_FEATURE_ANGLE_DEG), "-overwrite", "-concaveMultiCells")
@@ -257,7 +262,9 @@ def _metrics(case: Path, latest: str, params: CfdParams, flows: dict[str, float]
         max_velocity_m_s=float(speed.max()), mean_outlet_velocity_m_s=float(mean_outlet),
         stagnation_length_mm=stagnation,
         recirculation_volume_mm3=float(volumes[recirculating].sum() * 1e9),
-        wss_pa=shear, inlet_flows_l_min=flows, viscosity_model=params.viscosity_model, cores=params.cores,
+        wss_pa=shear, inlet_flows_l_min=flows, viscosity_model=params.viscosity_model, density_kg_m3=rho,
+        nu_m2_s=params.nu_m2_s if params.viscosity_model == "newtonian" else params.carreau.nu_inf_m2_s,
+        cores=params.cores,
         wall_time_s=round(wall_time, 2), core_hours=round(wall_time * params.cores / 3600, 5),
         inflow_m3_s=float(inflow), solver_cells=len(velocity), warnings=warnings,
         slices={"origin_mm": [round(float(c), 4) for c in origin_mm], "axis": [round(float(c), 6) for c in downstream],
@@ -266,8 +273,8 @@ def _metrics(case: Path, latest: str, params: CfdParams, flows: dict[str, float]
 
 
 def _export_vtk(case: Path, latest: str, out_dir: Path, rho: float) -> None:
-    """Move foamToVTK's internal mesh to ``flow.vtu`` and the wall patches to ``wall_shear_<patch>.vtp``,
-    with p and the wall shear stress scaled from kinematic to Pa."""
+    """Move foamToVTK's internal mesh to ``flow.vtu``, the wall patches to ``wall_shear_<patch>.vtp`` and the
+    inlets and outlets to ``boundary_<patch>.vtp``, with p and the wall shear stress scaled from kinematic to Pa."""
     from vtkmodules.util.numpy_support import numpy_to_vtk, vtk_to_numpy
     from vtkmodules.vtkIOXML import (
         vtkXMLPolyDataReader,
@@ -300,14 +307,14 @@ def _export_vtk(case: Path, latest: str, out_dir: Path, rho: float) -> None:
     writer.SetInputData(grid)
     writer.Write()
     for name, path in patches.items():
-        if name.startswith(("inlet", "outlet")):
-            continue
         patch_reader = vtkXMLPolyDataReader()
         patch_reader.SetFileName(str(path))
         patch_reader.Update()
         surface = patch_reader.GetOutput()
         scaled(surface.GetCellData(), ["p", "wallShearStress"])
         patch_writer = vtkXMLPolyDataWriter()
-        patch_writer.SetFileName(str(out_dir / f"wall_shear_{'vessel' if name == 'wall' else name}.vtp"))
+        kept_as = f"boundary_{name}.vtp" if name.startswith(("inlet", "outlet")) else (
+            f"wall_shear_{'vessel' if name == 'wall' else name}.vtp")
+        patch_writer.SetFileName(str(out_dir / kept_as))
         patch_writer.SetInputData(surface)
         patch_writer.Write()

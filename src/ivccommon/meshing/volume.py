@@ -25,6 +25,7 @@ from ivccommon.devices.model import DeployedFilter
 from ivccommon.errors import InvalidInputError, MeshingError
 from ivccommon.meshing.core import FILTER, MixedMesh, mesh_core
 from ivccommon.meshing.filter import (
+    DEPLOYED_JSON,
     filter_hole,
     lumen_depth,
     room_above_layers,
@@ -60,8 +61,9 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
 
     Writes ``polyMesh/`` (m), ``mesh.vtu`` and ``mesh.msh`` (MSH 4.1, mm), ``mesh.json`` and the
     OpenFOAM logs ``log.gmshToFoam`` and ``log.checkMesh``, ``mesh.png`` (a cut through the mesh), and
-    with a filter ``filter_meshed.vtp`` (the wires as meshed). Raises InvalidInputError for an open
-    surface, one without inlets and outlets, or a filter outside it; MeshingError when Gmsh fails.
+    with a filter ``filter_meshed.vtp`` (the wires as meshed) and ``filter_deployed.json`` (all of them).
+    Raises InvalidInputError for an open surface, one without inlets and outlets, or a filter outside it;
+    MeshingError when Gmsh fails.
     """
     params = params or MeshParams()
     report = progress or (lambda fraction, message: None)
@@ -102,6 +104,7 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
             hole = filter_hole(deployed, room_above_layers(depth, layers), gap_mm=gap, cell_mm=cell,
                                attempt=attempt)
             write_surface(hole.surface, out_dir / "filter_meshed.vtp")
+            (out_dir / DEPLOYED_JSON).write_text(deployed.model_dump_json(indent=1))
             lap("filter")
         report(0.3, "meshing the core with tetrahedra")
         try:
