@@ -120,6 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     from ivccommon.imaging.phantom import ALL_ANATOMIES, RESOLUTIONS
     from ivccommon.schemas import (
         CappingParams,
+        CaptureParams,
         CenterlineParams,
         CfdParams,
         GradientGrowingParams,
@@ -229,7 +230,28 @@ def build_parser() -> argparse.ArgumentParser:
                      help="flow into an inlet patch, L/min (repeat; default by name: renal 0.75, iliac 0.6, "
                      "other 1.2), or a fixed flow out of an outlet* patch (default: a fixed pressure)")
     add_model_options(cfd, CfdParams)
+
+    capture = commands.add_parser(
+        "capture", help="clots released at the inlets of a flow result: how many the filter catches",
+        description="Release finite-size clots at the inlets of RESULT_DIR (from `ivc cfd`), carry them through "
+        "the flow and count those the filter's wires catch and those leaving through the outlet. Writes "
+        "DIR/capture.json (efficiency per clot kind with its 95 %% interval, the model's assumptions), "
+        "DIR/capture.png and DIR/trajectories.vtp.")
+    capture.add_argument("result_dir", type=Path, help="a flow result directory from `ivc cfd`")
+    capture.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    capture.add_argument("--clot-diameters-mm", dest="clot_diameters_mm", type=_numbers, default=None,
+                         metavar="D,D,...", help="clot diameters, mm (default: 3,5)")
+    capture.add_argument("--shapes", type=lambda text: [s.strip() for s in text.split(",")], default=None,
+                         metavar="sphere,cylinder", help="clot shapes (default: sphere)")
+    add_model_options(capture, CaptureParams)
     return parser
+
+
+def _numbers(text: str) -> list[float]:
+    try:
+        return [float(item) for item in text.split(",") if item.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -238,7 +260,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         handlers = {"phantom": _phantom, "segment": _segment, "surface": _surface, "centerline": _centerline,
                     "demo": _demo, "filters": _filters, "place": _place,
-                    "mesh": _mesh, "cfd": _cfd}
+                    "mesh": _mesh, "cfd": _cfd, "capture": _capture}
         handler = handlers[args.command]
         handler(args)
     except IvcError as error:
@@ -331,6 +353,21 @@ def _cfd(args: argparse.Namespace) -> None:
     for warning in metrics.warnings:
         print(f"ivc: warning: {warning}", file=sys.stderr)
     for name in ("metrics.json", "flow.vtu", "residuals.json"):
+        print(args.out / name)
+
+
+def _capture(args: argparse.Namespace) -> None:
+    from ivccommon.capture import run_capture
+    from ivccommon.schemas import CaptureParams
+
+    params = model_from_options(CaptureParams, args)
+    progress = Progress("capture")
+    capture = run_capture(args.result_dir, args.out, params, progress=progress)
+    progress.done(f"filter {capture.filter or '(none)'}: " + ", ".join(
+        f"{r.shape} {r.diameter_mm:g} mm {r.captured}/{r.released} caught" for r in capture.results))
+    for warning in capture.warnings:
+        print(f"ivc: warning: {warning}", file=sys.stderr)
+    for name in ("capture.json", "capture.png", "trajectories.vtp"):
         print(args.out / name)
 
 

@@ -443,6 +443,8 @@ class CfdMetrics(BaseModel):
     wss_pa: dict[str, WallShear] = Field(description="wall patch (vessel, filter) -> wall shear statistics")
     inlet_flows_l_min: dict[str, float]
     viscosity_model: str
+    density_kg_m3: float = Field(description="blood density used, kg/m³")
+    nu_m2_s: float = Field(description="kinematic viscosity used, m²/s (Carreau: its high-shear limit)")
     cores: int
     wall_time_s: float
     core_hours: float
@@ -540,3 +542,57 @@ class PlacementResult(BaseModel):
                                       "(wall_model, wall_flexibility within), detach, outputs, total")
     warnings: list[str] = Field(default_factory=list)
 
+
+
+class CaptureParams(BaseModel):
+    """Finite-size clots released at the inlets and carried by a steady flow field (mm, s, kg/m³)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    clot_diameters_mm: list[float] = Field([3.0, 5.0], min_length=1, max_length=10,
+                                           description="clot diameters, mm (science.md §7: 3 and 5 mm spheres)")
+    shapes: list[Literal["sphere", "cylinder"]] = Field(["sphere"], min_length=1, max_length=2)
+    length_ratio: float = Field(3.0, ge=1, le=10, description="cylinders' length / diameter")
+    releases: int = Field(200, ge=1, le=20000, description="clots released per shape and diameter")
+    density_kg_m3: float = Field(1080.0, gt=900, lt=1300, description="clot density, kg/m³ (assumed, science.md §7)")
+    posture: Literal["supine", "upright"] = Field("supine", description="gravity along the patient's posterior "
+                                                  "(supine) or inferior (upright) axis, LPS")
+    max_time_s: float = Field(30.0, gt=0, le=600, description="a clot still in the vein after this is undecided, s")
+    seed: int = Field(0, description="seed of the release positions (the same seed gives the same result)")
+
+    @model_validator(mode="after")
+    def _sizes(self) -> CaptureParams:
+        if any(not 0.5 <= d <= 20 for d in self.clot_diameters_mm):
+            raise ValueError("clot diameters must lie between 0.5 and 20 mm")
+        return self
+
+
+class CaptureResult(BaseModel):
+    """The fate of the clots of one shape and size."""
+
+    shape: Literal["sphere", "cylinder"]
+    diameter_mm: float
+    length_mm: float
+    released: int
+    captured: int = Field(description="came to rest against the filter's wires")
+    escaped: int = Field(description="left through an outlet")
+    undecided: int = Field(description="neither after max_time_s (resting at the wall or circling)")
+    efficiency: float = Field(description="captured / released")
+    ci95: tuple[float, float] = Field(description="Wilson 95 % interval of the efficiency")
+    mean_transit_s: float | None = Field(description="mean time to capture or escape, s")
+
+
+class CaptureReport(BaseModel):
+    """What ``capture.json`` records."""
+
+    model_config = ConfigDict(extra="allow")
+
+    results: list[CaptureResult]
+    filter: str | None = Field(description="the design in the flow (None: no filter)")
+    posture: str
+    gravity_m_s2: tuple[float, float, float]
+    fluid_density_kg_m3: float
+    fluid_nu_m2_s: float
+    assumptions: list[str]
+    wall_time_s: float
+    warnings: list[str] = Field(default_factory=list)

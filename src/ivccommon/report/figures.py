@@ -240,3 +240,40 @@ def flow_slices_figure(vtu_path: str | Path, png_path: str | Path, vtp_path: str
         figure.colorbar(collection, ax=axes[0].tolist(), label="|U| (m/s)", shrink=0.8)
     figure.suptitle(title or "velocity magnitude on cross-sections")
     return _save(figure, png_path)
+
+
+FATE_COLOURS = {0: ("tab:gray", "undecided"), 1: ("tab:red", "captured"), 2: ("tab:blue", "escaped")}
+
+
+def capture_figure(capture, paths, field, path: str | Path) -> Path:
+    """Clot paths seen from the front (LPS x to the viewer's right, z up, mm) over the vessel wall and the wires,
+    coloured by fate, beside the capture efficiency of each clot kind with its 95 % interval."""
+    figure, (front, bars) = plt.subplots(1, 2, figsize=(10, 5.5), gridspec_kw={"width_ratios": [1.1, 1]})
+    wall = field.vessel.centres * 1e3
+    step = max(1, len(wall) // 6000)
+    front.scatter(wall[::step, 0], wall[::step, 2], s=1, c="0.85", linewidths=0)
+    if len(field.wire_points):
+        wires = field.wire_points * 1e3
+        front.scatter(wires[:, 0], wires[:, 2], s=1.5, c="black", linewidths=0)
+    for _, fate, line in paths:
+        colour, _ = FATE_COLOURS[fate]
+        front.plot(line[:, 0] * 1e3, line[:, 2] * 1e3, color=colour, linewidth=0.7, alpha=0.8)
+    front.set_aspect("equal")
+    front.set_xlabel("x (patient left), mm")
+    front.set_ylabel("z (superior), mm")
+    front.set_title(f"clot paths, {capture.filter or 'no filter'}, {capture.posture}")
+    front.legend(handles=[plt.Line2D([], [], color=c, label=n) for c, n in FATE_COLOURS.values()], fontsize=8,
+                 loc="lower right")
+    labels = [f"{r.shape}\n{r.diameter_mm:g} mm" + (f" × {r.length_mm:g}" if r.shape == "cylinder" else "")
+              for r in capture.results]
+    shares = np.array([r.efficiency for r in capture.results]) * 100
+    low = shares - np.array([r.ci95[0] for r in capture.results]) * 100
+    high = np.array([r.ci95[1] for r in capture.results]) * 100 - shares
+    bars.bar(labels, shares, yerr=[low, high], capsize=4, color="tab:red")
+    for x, (share, result) in enumerate(zip(shares, capture.results, strict=True)):
+        bars.text(x, share + 2, f"{share:.0f} %\n{result.captured}/{result.released}", ha="center", fontsize=8)
+    bars.set_ylim(0, 110)
+    bars.set_ylabel("captured, % of released (95 % interval)")
+    bars.set_title("capture efficiency")
+    figure.tight_layout()
+    return _save(figure, path)
