@@ -10,7 +10,7 @@ inlet name, residuals 1e-4) on ``--cores`` MPI processes. Recorded per level: ce
 iterations, wall time, core-hours, pressure drop, flux balance, stagnation length, wall shear. With
 three levels, the grid convergence index (Roache; safety factor 1.25, observed order from the three
 solutions) of the pressure drop. The reference in the same terms: the paper's 6 h on 120 cores per
-case (720 core-hours). Results go to benchmarks/results/cfd.json.
+case (720 core-hours). Results go to benchmarks/results/cfd.json (one level) or cfd_refinement.json (three).
 """
 
 from __future__ import annotations
@@ -30,17 +30,31 @@ PAPER_CORE_HOURS = 6.0 * 120
 
 
 def grid_convergence(sizes: list[float], values: list[float]) -> dict:
-    """Roache's GCI of the finest of three solutions on meshes of global ``sizes`` (coarse to fine)."""
+    """Celik et al.'s (2008) GCI of the finest of three solutions on meshes of representative cell ``sizes``
+    (coarse to fine; the ratios need not be equal): observed order by fixed-point iteration, Richardson
+    extrapolation and the fine-grid index with safety factor 1.25."""
     (h3, h2, h1), (f3, f2, f1) = sizes, values
     r21, r32 = h2 / h1, h3 / h2
     e21, e32 = f2 - f1, f3 - f2
     if e21 == 0 or e32 == 0 or e32 / e21 <= 0:
         return {"monotone": False, "e21": e21, "e32": e32}
-    order = abs(math.log(abs(e32 / e21))) / math.log(r21)  # exact for r21 == r32
-    extrapolated = f1 + e21 / (r21**order - 1)
+    order = 1.0
+    for _ in range(100):
+        order = abs(math.log(abs(e32 / e21)) + math.log((r21**order - 1) / (r32**order - 1))) / math.log(r21)
+    extrapolated = (r21**order * f1 - f2) / (r21**order - 1)
     gci = 1.25 * abs(e21 / f1) / (r21**order - 1)
-    return {"monotone": True, "observed_order": round(order, 3), "extrapolated": extrapolated,
+    return {"monotone": True, "observed_order": round(order, 3), "extrapolated": round(extrapolated, 4),
             "gci_fine": round(gci, 5), "ratio_r21": round(r21, 4), "ratio_r32": round(r32, 4)}
+
+
+def refinement_study(levels: list[dict]) -> dict:
+    """The GCI of the pressure drop twice: with the global size as the cell size (the wire cells stay the same
+    at every level, so this overstates the refinement) and with Celik's representative size (V/N)^(1/3)
+    from the solver's cell counts (the same vessel at every level)."""
+    drops = [lv["pressure_drop_pa"] for lv in levels]
+    representative = [lv["solver_cells"] ** (-1 / 3) for lv in levels]
+    return {"by_global_size": grid_convergence([lv["size_mm"] for lv in levels], drops),
+            "by_cell_count": grid_convergence(representative, drops)}
 
 
 def main() -> None:
@@ -82,11 +96,10 @@ def main() -> None:
     result = {"anatomy": args.anatomy, "filter": args.filter, "placement_s": round(placed_s, 1),
               "cores": args.cores, "levels": levels, "paper_core_hours": PAPER_CORE_HOURS}
     if len(levels) == 3:
-        result["gci_pressure_drop"] = grid_convergence([lv["size_mm"] for lv in levels],
-                                                       [lv["pressure_drop_pa"] for lv in levels])
+        result["gci_pressure_drop"] = refinement_study(levels)
     finest = levels[-1]
     result["core_hours_ratio_to_paper"] = round(finest["core_hours"] / PAPER_CORE_HOURS, 6)
-    print(save("cfd", result))
+    print(save("cfd_refinement" if len(levels) == 3 else "cfd", result))
 
 
 if __name__ == "__main__":
