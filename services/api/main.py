@@ -13,7 +13,7 @@ from fastapi.responses import JSONResponse
 from ivccommon import __version__
 from ivccommon.errors import EmptyResultError, InvalidInputError
 from ivccommon.storage import ArtifactStore
-from services.api.routes import filters, health, jobs, placements, studies
+from services.api.routes import filters, health, jobs, placements, plans, studies
 from services.api.uploads import UnsupportedUploadError, UploadTooLargeError
 from services.common.db import Job, make_engine, make_sessionmaker
 from services.common.settings import Settings
@@ -63,6 +63,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(jobs.router)
     app.include_router(filters.router)
     app.include_router(placements.router)
+    app.include_router(plans.router)
     return app
 
 

@@ -45,6 +45,8 @@ class JobState(StrEnum):
 
 
 FINISHED_STATES = frozenset({JobState.succeeded, JobState.failed, JobState.cancelled})
+PLAN_WAITING = "waiting for its candidates"
+"""The message of a plan job until its last candidate finishes and a worker claims its report stage."""
 
 
 class Base(DeclarativeBase):

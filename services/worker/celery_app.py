@@ -14,8 +14,7 @@ from services.common.settings import Settings
 
 STAGE_TASKS = {
     "segment": "ivc.segment", "centerline": "ivc.centerline", "surface": "ivc.surface", "place": "ivc.place",
-    "mesh": "ivc.mesh",
-    "cfd": "ivc.cfd",
+    "mesh": "ivc.mesh", "cfd": "ivc.cfd", "capture": "ivc.capture", "report": "ivc.report",
 }
 """Celery task name of each pipeline stage."""
 

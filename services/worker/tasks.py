@@ -7,6 +7,7 @@ the job as ``failed`` with the stage's message; nothing a user sends can crash t
 
 from __future__ import annotations
 
+import json
 import logging
 import shutil
 import tempfile
@@ -16,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from celery.exceptions import Ignore, SoftTimeLimitExceeded
-from sqlalchemy import select
+from sqlalchemy import func, select, update
 
 from ivccommon.devices.model import design_from_dict
 from ivccommon.errors import IvcError
@@ -29,6 +30,7 @@ from ivccommon.surface.centerline import read_centerline, write_centerline
 from ivccommon.surface.mesh import read_surface, write_surface
 from services.common.db import (
     FINISHED_STATES,
+    PLAN_WAITING,
     Artifact,
     Job,
     JobState,
@@ -104,6 +106,18 @@ class StageContext:
             raise RuntimeError(f"job {owner} has no {kind} artifact")
         return store.copy_out(record.sha256, self.workdir / record.filename)
 
+    def artifact_files(self, kind: str, *, job_id: str | None = None, suffix: str = "",
+                       into: Path | None = None) -> list[Path]:
+        """Copies, in ``into`` (default: the stage's directory), of every artifact of ``kind`` of this job (or of
+        ``job_id``) whose name ends in ``suffix``."""
+        with Session() as session:
+            records = session.scalars(select(Artifact).where(
+                Artifact.job_id == (job_id or self.job_id), Artifact.kind == kind, Artifact.filename.endswith(suffix),
+                Artifact.tenant == self.tenant).order_by(Artifact.filename)).all()
+        folder = into or self.workdir
+        folder.mkdir(parents=True, exist_ok=True)
+        return [store.copy_out(r.sha256, folder / r.filename) for r in records]
+
     def has_artifact(self, kind: str) -> bool:
         """Whether an earlier stage of this job saved an artifact of ``kind``."""
         with Session() as session:
@@ -149,6 +163,7 @@ def run_stage(job_id: str, stage: str, work: Callable[[StageContext], None]) -> 
     """Run one stage of a job, recording state, progress and errors; never raises on bad input."""
     job = _start(job_id, stage)
     if job is None:
+        _release_plan(job_id)  # it may have just failed for good (its process kept dying)
         raise Ignore()
     with tempfile.TemporaryDirectory(dir=settings.scratch_dir, prefix=f"{stage}-") as workdir:
         context = StageContext(job, stage, Path(workdir))
@@ -180,6 +195,29 @@ def _finish(job_id: str, state: JobState, *, error: str | None = None) -> None:
         job.state, job.error, job.finished_at = state.value, error, utcnow()
         if state == JobState.succeeded:
             job.progress, job.message = 1.0, "done"
+    _release_plan(job_id)
+
+
+def _release_plan(job_id: str) -> None:
+    """If ``job_id`` is a plan's candidate and the last one to finish, queue the plan's report, once: of two
+    workers finishing the last two candidates together, only the one whose update claims the plan sends it."""
+    with Session.begin() as session:
+        job = session.get(Job, job_id)
+        plan_id = (job.request or {}).get("plan_job_id") if job is not None else None
+        if plan_id is None:
+            return
+        plan = session.get(Job, plan_id)
+        members = [c["job_id"] for c in plan.request["candidates"]]
+        unfinished = session.scalar(select(func.count()).select_from(Job).where(
+            Job.id.in_(members), Job.state.not_in([s.value for s in FINISHED_STATES])))
+        if unfinished:
+            return
+        claimed = session.execute(update(Job).where(
+            Job.id == plan_id, Job.state == JobState.queued.value, Job.message == PLAN_WAITING,
+        ).values(message="report: queued")).rowcount
+        task_id = plan.task_ids[0]
+    if claimed:
+        celery.send_task(STAGE_TASKS["report"], args=(plan_id,), task_id=task_id)
 
 
 def _segment(context: StageContext) -> None:
@@ -226,7 +264,8 @@ def _surface(context: StageContext) -> None:
 
 
 def _placement_request(context: StageContext) -> PlacementRequest:
-    return PlacementRequest.model_validate({k: v for k, v in context.request.items() if k != "design"})
+    return PlacementRequest.model_validate({k: v for k, v in context.request.items()
+                                            if k not in ("design", "plan_job_id")})
 
 
 def _place(context: StageContext) -> None:
@@ -281,7 +320,7 @@ def _cfd(context: StageContext) -> None:
         archive.extractall(mesh)
     shutil.copy(context.artifact_file("mesh-report"), mesh / "mesh.json")
     if context.has_artifact("filter-deployed"):  # the capture stage takes it from the flow's result
-        shutil.copy(context.artifact_file("filter-deployed"), mesh / "filter_deployed.json")
+        shutil.copy(context.artifact_file("filter-deployed", suffix=".json"), mesh / "filter_deployed.json")
     out = context.workdir / "cfd"
     parameters = params.model_dump(mode="json")
     try:
@@ -292,6 +331,59 @@ def _cfd(context: StageContext) -> None:
                 if name == "log.*":  # the mesh stage has its own log.checkMesh
                     path = path.rename(path.with_name(f"cfd-{path.name}"))
                 context.save(path, kind=kind, media_type=media_type, parameters=parameters)
+
+
+def _capture(context: StageContext) -> None:
+    from ivccommon.capture import run_capture
+
+    params = _placement_request(context).capture
+    flow = context.workdir / "flow"
+    flow.mkdir()
+    for kind, suffix in CAPTURE_INPUTS:
+        for path in context.artifact_files(kind, suffix=suffix):
+            path.rename(flow / path.name)
+    shutil.copy(context.artifact_file("filter-deployed", suffix=".json"), flow / "filter_deployed.json")
+    out = context.workdir / "capture"
+    run_capture(flow, out, params, progress=lambda f, m: context.progress(0.95 * f, m))
+    parameters = params.model_dump(mode="json")
+    for name, (kind, media_type) in CAPTURE_ARTIFACTS.items():
+        context.save(out / name, kind=kind, media_type=media_type, parameters=parameters)
+
+
+def _report(context: StageContext) -> None:
+    from ivccommon.report.plan import PlanCandidate, write_plan_report
+
+    candidates = []
+    for number, candidate in enumerate(context.request["candidates"]):
+        with Session() as session:
+            job = session.get(Job, candidate["job_id"])
+            state, error = job.state, job.error
+        folder = context.workdir / f"candidate-{number}"
+        pieces = {}
+        for key, kind in (("placement", "placement"), ("mesh", "mesh-report"), ("cfd", "cfd-metrics"),
+                          ("capture", "capture")):
+            found = context.artifact_files(kind, job_id=job.id, suffix=".json", into=folder)
+            pieces[key] = json.loads(found[0].read_text()) if found else None
+        figures = {key: found[0] for key, name in (("mesh", "mesh.png"), ("flow", "slices.png"),
+                                                   ("capture", "capture.png"))
+                   if (found := context.artifact_files("figure", job_id=job.id, suffix=name, into=folder))}
+        candidates.append(PlanCandidate(filter=candidate["filter"], position=candidate["position"],
+                                        state="succeeded" if state == JobState.succeeded else "failed",
+                                        error=error, figures=figures, **pieces))
+        context.progress(0.8 * (number + 1) / len(context.request["candidates"]), f"collected {job.id}")
+    out = context.workdir / "plan"
+    write_plan_report(candidates, out, title=f"IVC filter plan: {', '.join(context.request['filters'])}")
+    for name, (kind, media_type) in PLAN_ARTIFACTS.items():
+        context.save(out / name, kind=kind, media_type=media_type, parameters={})
+
+
+PLAN_ARTIFACTS = {"plan.json": ("plan", "application/json"), "plan.html": ("report", "text/html")}
+CAPTURE_INPUTS = (("flow", ".vtu"), ("cfd-metrics", ".json"), ("wall-shear", "_vessel.vtp"), ("flow-boundary", ".vtp"))
+CAPTURE_ARTIFACTS = {
+    "capture.json": ("capture", "application/json"),
+    "capture.png": ("figure", "image/png"),
+    "trajectories.vtp": ("clot-paths", "application/vnd.vtk.vtp+xml"),
+}
 
 
 CFD_ARTIFACTS = {
@@ -345,3 +437,13 @@ def mesh_task(job_id: str) -> None:
 @celery.task(name=STAGE_TASKS["cfd"])
 def cfd_task(job_id: str) -> None:
     run_stage(job_id, "cfd", _cfd)
+
+
+@celery.task(name=STAGE_TASKS["report"])
+def report_task(job_id: str) -> None:
+    run_stage(job_id, "report", _report)
+
+
+@celery.task(name=STAGE_TASKS["capture"])
+def capture_task(job_id: str) -> None:
+    run_stage(job_id, "capture", _capture)

@@ -244,6 +244,26 @@ def build_parser() -> argparse.ArgumentParser:
     capture.add_argument("--shapes", type=lambda text: [s.strip() for s in text.split(",")], default=None,
                          metavar="sphere,cylinder", help="clot shapes (default: sphere)")
     add_model_options(capture, CaptureParams)
+
+    plan = commands.add_parser(
+        "plan", help="compare filter designs and positions in a patient's CT: the whole chain, ranked",
+        description="Segment IMAGE from --seed, build the vessel surface, then for every design at every position: "
+        "place, mesh, solve the flow and count the clots caught; rank them. Writes DIR/plan.json, DIR/plan.html "
+        "(the report, self-contained) and one directory per candidate.")
+    plan.add_argument("image", type=Path, help=".nrrd, .nii, .nii.gz or a DICOM series directory")
+    plan.add_argument("--seed", type=parse_point, action="append", default=[], required=True, metavar="X,Y,Z",
+                      help="seed point in the IVC, LPS mm (repeatable)")
+    plan.add_argument("--filters", required=True, type=lambda text: [s.strip() for s in text.split(",")],
+                      metavar="A,B,C", help="catalog designs to compare")
+    plan.add_argument("--positions", type=_numbers, default=[2.0], metavar="MM,MM",
+                      help="apex positions, mm below the lowest renal vein (default: 2)")
+    plan.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    plan.add_argument("--rigid-wall", action="store_true", help="keep the vessel wall rigid")
+    plan.add_argument("--size-mm", type=float, default=None, help="global CFD cell size, mm (default 1)")
+    plan.add_argument("--cores", type=int, default=None, help="MPI processes of the flow solver (default 1)")
+    plan.add_argument("--releases", type=int, default=None, help="clots released per kind (default 200)")
+    plan.add_argument("--clot-diameters-mm", dest="clot_diameters_mm", type=_numbers, default=None,
+                      metavar="D,D,...", help="clot diameters, mm (default: 3,5)")
     return parser
 
 
@@ -260,7 +280,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         handlers = {"phantom": _phantom, "segment": _segment, "surface": _surface, "centerline": _centerline,
                     "demo": _demo, "filters": _filters, "place": _place,
-                    "mesh": _mesh, "cfd": _cfd, "capture": _capture}
+                    "mesh": _mesh, "cfd": _cfd, "capture": _capture, "plan": _plan}
         handler = handlers[args.command]
         handler(args)
     except IvcError as error:
@@ -368,6 +388,49 @@ def _capture(args: argparse.Namespace) -> None:
     for warning in capture.warnings:
         print(f"ivc: warning: {warning}", file=sys.stderr)
     for name in ("capture.json", "capture.png", "trajectories.vtp"):
+        print(args.out / name)
+
+
+def _plan(args: argparse.Namespace) -> None:
+    from ivccommon.devices.model import load_design
+    from ivccommon.imaging.io import read_volume
+    from ivccommon.pipeline import build_surface, find_centerline, run_plan, segment
+    from ivccommon.schemas import (
+        CaptureParams,
+        CfdParams,
+        MeshParams,
+        PlacementParams,
+        PlanRequest,
+        SegmentationParams,
+        SurfaceParams,
+        VesselWallParams,
+    )
+
+    def given(**values):
+        return {k: v for k, v in values.items() if v is not None}
+
+    request = _validated(
+        PlanRequest, segmentation_job_id="cli", filters=args.filters, positions_below_renal_mm=args.positions,
+        placement=PlacementParams(wall=VesselWallParams(deformable=not args.rigid_wall)),
+        mesh=_validated(MeshParams, **given(size_mm=args.size_mm)),
+        cfd=_validated(CfdParams, **given(cores=args.cores)),
+        capture=_validated(CaptureParams, **given(releases=args.releases, clot_diameters_mm=args.clot_diameters_mm)))
+    designs = {name: load_design(name) for name in request.filters}  # unknown names fail before the long work
+    progress = Progress("plan")
+    progress(0.0, "reading image")
+    volume = read_volume(args.image)
+    label = segment(volume, _validated(SegmentationParams, seeds_mm=args.seed),
+                    progress=lambda f, m: progress(0.01 + 0.03 * f, m))
+    surface_params = SurfaceParams()
+    found = find_centerline(label, surface_params.centerline, progress=lambda f, m: progress(0.04 + 0.01 * f, m))
+    surface = build_surface(label, surface_params, progress=lambda f, m: progress(0.05 + 0.02 * f, m),
+                            centerline=found.centerline)
+    plan = run_plan(surface.surface, found.centerline, found.measurements, request, args.out, designs=designs,
+                    progress=lambda f, m: progress(0.07 + 0.93 * f, m))
+    best = next((r for r in plan.ranking if r.rank == 1), None)
+    progress.done(f"{plan.succeeded} of {plan.candidates} candidates ran; best: "
+                  f"{f'{best.filter}, {best.position}' if best else 'none'}")
+    for name in ("plan.json", "plan.html"):
         print(args.out / name)
 
 

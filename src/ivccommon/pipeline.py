@@ -23,10 +23,12 @@ from ivccommon.schemas import (
     BranchEnd,
     CenterlineParams,
     PlacementParams,
+    PlanRequest,
     SegmentationParams,
     SurfaceParams,
     SurfaceQuality,
     VesselMeasurements,
+    position_label,
 )
 from ivccommon.segmentation.gradient_growing import gradient_growing
 from ivccommon.segmentation.level_set import level_set_refinement
@@ -43,6 +45,7 @@ from ivccommon.surface.smoothing import smooth_surface
 from ivccommon.surface.voxelization import label_from_surface
 
 ProgressCallback = Callable[[float, str], None]
+DEMO_DESIGNS = ("g2x-like", "venatech-like")
 
 
 
@@ -119,6 +122,65 @@ def place(vessel: SurfaceMesh, centerline: Centerline | None, measurements: Vess
     return placement
 
 
+def run_plan(vessel: SurfaceMesh, centerline: Centerline | None, measurements: VesselMeasurements | None,
+             request: PlanRequest, out_dir: Path, *, designs: dict[str, FilterDesign] | None = None,
+             progress: ProgressCallback | None = None):
+    """Every design of ``request`` at every position, one after the other in this process: place, mesh, flow
+    and capture into ``out_dir/<design>-<position>mm/``, then the ranking and report (``plan.json``,
+    ``plan.html``). A candidate that fails (a design that cannot be placed there, a mesh or solver failure) is
+    reported as failed with its reason; the others go on. Returns the :class:`PlanReport`."""
+    from ivccommon.capture import run_capture
+    from ivccommon.cfd import run_cfd
+    from ivccommon.devices.model import catalog_design
+    from ivccommon.errors import IvcError
+    from ivccommon.meshing import build_volume_mesh
+    from ivccommon.placement.deploy import write_placement
+    from ivccommon.report.plan import write_plan_report
+
+    report = progress or (lambda fraction, message: None)
+    out_dir = Path(out_dir)
+    designs = designs or {name: catalog_design(name) for name in request.filters}
+    candidates = []
+    pairs = request.candidates()
+    for number, (name, position) in enumerate(pairs):
+        folder = out_dir / f"{name}-{position:g}mm"
+        single = request.candidate_request(name, position)
+
+        def step(share: float, offset: float, label: str, n=number, text=f"{name} at {position:g} mm"):
+            return lambda f, m: report((n + offset + share * f) / len(pairs), f"{text}: {label}: {m}")
+
+        stage, error = "place", None
+        try:
+            placed = place(vessel, centerline, measurements, designs[name], single.placement,
+                           progress=step(0.25, 0.0, "place"))
+            write_placement(placed, folder / "placement")
+            stage = "mesh"
+            build_volume_mesh(placed.vessel_surface, folder / "mesh", single.mesh, deployed=placed.deployed,
+                              progress=step(0.15, 0.25, "mesh"))
+            stage = "cfd"
+            run_cfd(folder / "mesh", folder / "flow", single.cfd, progress=step(0.45, 0.4, "flow"))
+            stage = "capture"
+            run_capture(folder / "flow", folder / "capture", single.capture, progress=step(0.15, 0.85, "capture"))
+        except IvcError as failure:
+            error = f"{stage}: {failure}"
+        candidates.append(_plan_candidate(name, position, folder, error))
+    return write_plan_report(candidates, out_dir, title=f"IVC filter plan: {', '.join(request.filters)}")
+
+
+def _plan_candidate(name: str, position: float, folder: Path, error: str | None):
+    """What a candidate's directory holds, for the report."""
+    from ivccommon.report.plan import PlanCandidate
+
+    files = {"placement": "placement/placement.json", "mesh": "mesh/mesh.json", "cfd": "flow/metrics.json",
+             "capture": "capture/capture.json"}
+    pictures = {"mesh": "mesh/mesh.png", "flow": "flow/slices.png", "capture": "capture/capture.png"}
+    return PlanCandidate(
+        filter=name, position=position_label(position), state="failed" if error else "succeeded", error=error,
+        **{key: json.loads((folder / path).read_text()) if (folder / path).is_file() else None
+           for key, path in files.items()},
+        figures={key: folder / path for key, path in pictures.items() if (folder / path).is_file()})
+
+
 def build_surface(label: LabelMap, params: SurfaceParams, progress: ProgressCallback | None = None, *,
                   centerline: Centerline | None = None, truth: LabelMap | None = None) -> SurfaceResult:
     """The surface chain: marching cubes → Poisson if over-refined → smoothing → caps → remeshing.
@@ -178,25 +240,21 @@ def _tangent_at_cap(centerline: Centerline, end: BranchEnd, cap: Cap) -> np.ndar
     return centerline_tangent_at(centerline.branch(end.branch).points_mm, cap.centre_mm, radius_mm=end.radius_mm)
 
 
-def run_demo(out_dir: Path, *, anatomy: str = "idealized", design_name: str = "g2x-like",
+def run_demo(out_dir: Path, *, anatomy: str = "idealized", design_names: tuple[str, ...] = DEMO_DESIGNS,
              progress: ProgressCallback | None = None) -> dict:
     """Every stage that exists, in process, on a built-in phantom; returns a summary with timings.
 
     Writes under ``out_dir``: the phantom (``dicom/``, ``truth.nrrd``, ``phantom.json``),
     ``label.nrrd``, ``segmentation.png``, ``centerline.vtp``, ``measurements.json``, the capped
-    ``surface.vtp`` / ``surface.stl`` with ``surface.json`` and ``surface.png``, then the filter
-    placed (``placement/``, against a rigid wall: the elastic wall does not converge everywhere
-    yet), the mesh around it (``mesh/``, with ``mesh.png``), the flow through it (``flow/``, with
-    ``slices.png``), and ``summary.json``.
+    ``surface.vtp`` / ``surface.stl`` with ``surface.json`` and ``surface.png``, then a plan comparing
+    ``design_names`` 2 mm below the renal veins (``plan/``: each placed against a rigid wall, the
+    elastic wall does not converge everywhere yet, meshed, its flow solved and its clot capture
+    counted; ``plan.json`` and ``plan.html`` rank them), and ``summary.json``.
     """
-    from ivccommon.cfd import run_cfd
-    from ivccommon.devices.model import catalog_design
     from ivccommon.imaging.io import read_volume, write_volume
     from ivccommon.imaging.phantom import make_phantom, write_phantom
-    from ivccommon.meshing import build_volume_mesh
-    from ivccommon.placement.deploy import write_placement
     from ivccommon.report.figures import segmentation_figure, surface_figure
-    from ivccommon.schemas import CfdParams, MeshParams, PlacementParams, VesselWallParams
+    from ivccommon.schemas import CfdParams, VesselWallParams
     from ivccommon.surface.centerline import write_centerline
     from ivccommon.surface.mesh import write_surface
 
@@ -240,19 +298,12 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", design_name: str = "g
     surface_figure(result.surface, out_dir / "surface.png", title=f"{anatomy} phantom, vessel surface")
 
     start = time.perf_counter()
-    placed = place(result.surface, found.centerline, found.measurements, catalog_design(design_name),
-                   PlacementParams(wall=VesselWallParams(deformable=False)),
-                   progress=lambda f, m: report(0.25 + 0.25 * f, f"placing {design_name}: {m}"))
-    timed("place", start)
-    write_placement(placed, out_dir / "placement")
-    start = time.perf_counter()
-    mesh = build_volume_mesh(placed.vessel_surface, out_dir / "mesh", MeshParams(), deployed=placed.deployed,
-                             progress=lambda f, m: report(0.5 + 0.15 * f, f"mesh: {m}"))
-    timed("mesh", start)
-    start = time.perf_counter()
-    flow = run_cfd(out_dir / "mesh", out_dir / "flow", CfdParams(cores=min(2, os.cpu_count() or 1)),
-                   progress=lambda f, m: report(0.65 + 0.35 * f, f"flow: {m}"))
-    timed("cfd", start)
+    request = PlanRequest(segmentation_job_id="demo", filters=list(design_names), positions_below_renal_mm=[2.0],
+                          placement=PlacementParams(wall=VesselWallParams(deformable=False)),
+                          cfd=CfdParams(cores=min(2, os.cpu_count() or 1)))
+    plan = run_plan(result.surface, found.centerline, found.measurements, request, out_dir / "plan",
+                    progress=lambda f, m: report(0.25 + 0.75 * f, m))
+    timed("plan", start)
 
     truth_mm3 = phantom.truth.foreground_volume_mm3
     summary = {
@@ -270,21 +321,15 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", design_name: str = "g
         "infrarenal_ivc": found.measurements.infrarenal.model_dump(),
         "infrarenal_ivc_truth": {"major_axis_mm": phantom.info.dimensions.ivc_major_axis_mm,
                                  "minor_axis_mm": phantom.info.dimensions.ivc_minor_axis_mm},
-        "placement": {"filter": design_name, "tilt_deg": placed.result.tilt_deg,
-                      "max_wall_penetration_mm": placed.result.max_wall_penetration_mm,
-                      "legs_in_contact": placed.result.legs_in_contact, "warnings": placed.result.warnings},
-        "mesh": {"cells": mesh.cells.total, "checkmesh_ok": mesh.checkmesh_ok, "layer_coverage": mesh.layer_coverage,
-                 "filter_kept_share": mesh.filter_kept_share},
-        "flow": {"converged": flow.converged, "iterations": flow.iterations, "pressure_drop_pa": flow.pressure_drop_pa,
-                 "stagnation_length_mm": flow.stagnation_length_mm, "max_velocity_m_s": flow.max_velocity_m_s,
-                 "warnings": flow.warnings},
+        "plan": [{"rank": r.rank, "filter": r.filter, "position": r.position, "score": r.score,
+                  "capture_efficiency": r.capture_efficiency, "pressure_drop_pa": r.pressure_drop_pa,
+                  "tilt_deg": r.tilt_deg, "reasons": r.reasons} for r in plan.ranking],
         "warnings": found.measurements.warnings,
         "seconds": seconds,
         "outputs": {name: str(out_dir / name) for name in
                     ("dicom", "truth.nrrd", "phantom.json", "label.nrrd", "segmentation.png", "centerline.vtp",
                      "measurements.json", "surface.vtp", "surface.stl", "surface.json", "surface.png",
-                     "placement/placement.json", "mesh/mesh.json", "mesh/mesh.png", "flow/metrics.json",
-                     "flow/slices.png", "flow/flow.vtu")},
+                     "plan/plan.json", "plan/plan.html")},
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     report(1.0, "done")

@@ -463,6 +463,9 @@ class PlacementRequest(BaseModel):
                              description="the CFD volume mesh of the deformed vessel around the deployed filter")
     cfd: CfdParams | None = Field(default_factory=CfdParams,
                                   description="the blood flow through the mesh (stage cfd); null: stop after the mesh")
+    capture: CaptureParams | None = Field(
+        default_factory=lambda: CaptureParams(), description="clots carried through the flow (stage capture, "
+        "after cfd; none without it); null: stop after the flow")
 
 
 class PlacementMemberResult(BaseModel):
@@ -596,3 +599,51 @@ class CaptureReport(BaseModel):
     assumptions: list[str]
     wall_time_s: float
     warnings: list[str] = Field(default_factory=list)
+
+
+PlacementRequest.model_rebuild()
+
+
+class PlanRequest(BaseModel):
+    """Compare filter designs at several positions in the vessel of a finished segmentation job: each design at
+    each position is placed, meshed, solved and its clot capture counted, then all are ranked in one report."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    segmentation_job_id: str = Field(description="a succeeded segmentation job of yours; its surface is the vessel")
+    filters: list[str] = Field(min_length=1, max_length=6, description="catalog designs or your own")
+    positions_below_renal_mm: list[float] = Field(
+        [2.0], min_length=1, max_length=4, description="apex positions, mm below the lowest renal vein's inferior "
+        "edge along the centerline")
+    placement: PlacementParams = Field(default_factory=PlacementParams,
+                                       description="placement settings shared by every candidate (its position "
+                                       "replaces below_renal_mm)")
+    mesh: MeshParams = Field(default_factory=MeshParams)
+    cfd: CfdParams = Field(default_factory=CfdParams)
+    capture: CaptureParams = Field(default_factory=CaptureParams)
+
+    @model_validator(mode="after")
+    def _distinct(self) -> PlanRequest:
+        if len(set(self.filters)) != len(self.filters):
+            raise ValueError("each filter once")
+        if len(set(self.positions_below_renal_mm)) != len(self.positions_below_renal_mm):
+            raise ValueError("each position once")
+        if any(not 0 <= p <= 150 for p in self.positions_below_renal_mm):
+            raise ValueError("positions lie 0 to 150 mm below the renal veins")
+        if self.placement.apex_mm is not None:
+            raise ValueError("a plan places by positions below the renal veins, not at an explicit apex")
+        return self
+
+    def candidates(self) -> list[tuple[str, float]]:
+        """(filter, position mm below renal) of every candidate, designs first."""
+        return [(f, p) for f in self.filters for p in self.positions_below_renal_mm]
+
+    def candidate_request(self, design: str, position_mm: float) -> PlacementRequest:
+        """The placement request of one candidate."""
+        return PlacementRequest(segmentation_job_id=self.segmentation_job_id, filter=design,
+                                placement=self.placement.model_copy(update={"below_renal_mm": position_mm}),
+                                mesh=self.mesh, cfd=self.cfd, capture=self.capture)
+
+
+def position_label(below_renal_mm: float) -> str:
+    return f"{below_renal_mm:g} mm below the renal veins"

@@ -84,7 +84,7 @@ def service(database_url, tmp_path):
     app = create_app(settings)
     log = open(tmp_path / "worker.log", "w")  # noqa: SIM115 - closed below
     worker = subprocess.Popen(
-        [sys.executable, "-m", "celery", "-A", "services.worker.tasks", "worker", "--concurrency", "1",
+        [sys.executable, "-m", "celery", "-A", "services.worker.tasks", "worker", "--concurrency", "2",
          "--loglevel", "INFO", "--without-gossip", "--without-mingle", "--without-heartbeat", "-n",
          f"test-{os.getpid()}@%h"],
         cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
@@ -241,35 +241,58 @@ def test_a_cancelled_job_is_not_run(service, phantom_series):
     assert worker.poll() is None
 
 
-def test_a_filter_is_placed_in_the_segmented_vessel_and_meshed_around(service, database_url, phantom_series,
-                                                                        tmp_path):
-    """POST /v1/placements on a finished segmentation: the placement and mesh stages run in the worker process.
+def test_a_plan_places_meshes_solves_and_ranks_two_designs_through_the_service(service, database_url,
+                                                                                 phantom_series, tmp_path):
+    """POST /v1/plans on a finished segmentation: each design runs as its own placement job (place → mesh → cfd
+    → capture) in the worker processes, and the last to finish queues the plan's report.
 
-    Once, on SQLite (the database is not what this tests), and on a rigid wall: a whole placement takes
-    minutes on the CI machine; the elastic wall is tested in tests/test_placement.py.
+    Once, on SQLite (the database is not what this tests), on a rigid wall and with a few solver iterations:
+    a whole plan takes tens of minutes on the CI machine. The elastic wall is tested in tests/test_placement.py,
+    the flow in tests/test_cfd.py, the capture in tests/test_capture.py.
     """
     if database_url:
-        pytest.skip("the placement job is run once, on SQLite")
+        pytest.skip("the plan is run once, on SQLite")
     client, worker, worker_log = service
     phantom, slices = phantom_series
     study = upload(client, slices)
     segmented = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
     assert segmented["state"] == "succeeded", (segmented, worker_log.read_text()[-3000:])
-    # a few solver iterations only: the stage's plumbing, not the flow, is under test here (tests/test_cfd.py)
-    body = {"segmentation_job_id": segmented["id"], "filter": "g2x-like",
-            "placement": {"wall": {"deformable": False}}, "cfd": {"max_iterations": 20}}
-    response = client.post("/v1/placements", json=body, headers=auth())
+    body = {"segmentation_job_id": segmented["id"], "filters": ["g2x-like", "venatech-like"],
+            "positions_below_renal_mm": [2.0], "placement": {"wall": {"deformable": False}},
+            "mesh": {"size_mm": 2.0, "layers": 3, "first_layer_mm": 0.2},
+            "cfd": {"max_iterations": 20}, "capture": {"releases": 20, "clot_diameters_mm": [5.0]}}
+    assert client.post("/v1/plans", json={**body, "filters": ["g2x-like", "nonexistent"]},
+                       headers=auth()).status_code == 404
+    response = client.post("/v1/plans", json=body, headers=auth())
     assert response.status_code == 202, response.text
-    job = wait_for(client, response.json()["id"], worker, timeout_s=900)
-    assert job["state"] == "succeeded", (job["error"], worker_log.read_text()[-3000:])
+    plan_id = response.json()["id"]
+    assert [c["filter"] for c in response.json()["candidates"]] == ["g2x-like", "venatech-like"]
+    plan = wait_for(client, plan_id, worker, timeout_s=1500)
+    assert plan["state"] == "succeeded", (plan["error"], worker_log.read_text()[-3000:])
+    shown = client.get(f"/v1/plans/{plan_id}", headers=auth()).json()
+    assert {c["state"] for c in shown["candidates"]} == {"succeeded"}, shown["candidates"]
+    reports = {a["filename"]: a for a in plan["artifacts"]}
+    ranking = client.get(reports["plan.json"]["url"], headers=auth()).json()["ranking"]
+    assert sorted(r["rank"] for r in ranking) == [1, 2] and {r["filter"] for r in ranking} == set(body["filters"])
+    for row in ranking:
+        assert {"filter", "position", "score", "capture_efficiency", "pressure_drop_pa", "tilt_deg",
+                "reasons"} <= set(row) and 0 <= row["score"] <= 1
+    page = client.get(reports["plan.html"]["url"], headers=auth()).text
+    assert "g2x-like" in page and "venatech-like" in page and page.count("<img") >= 6
+    assert client.get(f"/v1/plans/{plan_id}", headers=auth("beta")).status_code == 404
+
+    job = client.get(f"/v1/jobs/{shown['candidates'][0]['job_id']}", headers=auth()).json()
     artifacts = {a["filename"]: a for a in job["artifacts"]}
     assert {"placement.json", "filter_deployed.vtp", "filter_deployed.stl", "filter_deployed.json",
             "vessel_deformed.vtp", "mesh.json", "polyMesh.zip", "mesh.vtu", "mesh.msh", "filter_meshed.vtp",
             "log.checkMesh", "mesh.png", "metrics.json", "flow.vtu", "wall_shear_vessel.vtp",
-            "wall_shear_filter.vtp", "cfd-log.simpleFoam", "slices.png"} <= set(artifacts)
+            "wall_shear_filter.vtp", "cfd-log.simpleFoam", "slices.png", "capture.json", "capture.png",
+            "trajectories.vtp"} <= set(artifacts)
     flow = client.get(artifacts["metrics.json"]["url"], headers=auth()).json()
     assert flow["iterations"] == 20 and not flow["converged"] and flow["flux_balance_error"] < 0.5
     assert set(flow["wss_pa"]) == {"vessel", "filter"}
+    capture = client.get(artifacts["capture.json"]["url"], headers=auth()).json()
+    assert capture["filter"] == "g2x-like" and capture["results"][0]["released"] == 20
     mesh = client.get(artifacts["mesh.json"]["url"], headers=auth()).json()
     assert mesh["checkmesh_ok"] and mesh["patches"]["filter"] > 0 and mesh["filter"] == "g2x-like"
     archive = tmp_path / "polyMesh.zip"

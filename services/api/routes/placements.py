@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
+from ivccommon.devices.model import FilterDesign
 from ivccommon.schemas import PlacementRequest
 from services.api.deps import SessionDep, TenantDep
 from services.api.routes.filters import find_design
@@ -14,7 +16,14 @@ from services.common.db import Artifact, Job, JobState, new_id
 
 router = APIRouter(prefix="/v1", tags=["placements"])
 
-PLACEMENT_STAGES = ["place", "mesh", "cfd"]
+PLACEMENT_STAGES = ["place", "mesh", "cfd", "capture"]
+
+
+def placement_stages(body: PlacementRequest) -> list[str]:
+    """The stages a placement request asks for: the flow unless ``cfd`` is null, the capture unless either is."""
+    if body.cfd is None:
+        return PLACEMENT_STAGES[:2]
+    return PLACEMENT_STAGES if body.capture is not None else PLACEMENT_STAGES[:3]
 ERRORS = {code: {"model": ErrorPublic} for code in (401, 404, 409, 422, 503)}
 
 
@@ -23,14 +32,25 @@ def request_placement(body: PlacementRequest, request: Request, response: Respon
                       tenant: TenantDep) -> JobPublic:
     """Queue the placement of ``filter`` in the surface of a segmentation job (crimp, release, contact, wall),
     then the CFD volume mesh of the deformed vessel around it (stage ``mesh``), then the blood flow through it
-    (stage ``cfd``, unless ``cfd`` is null).
+    (stage ``cfd``, unless ``cfd`` is null), then the clots it catches (stage ``capture``, unless that or ``cfd``
+    is null).
 
     The job's artifacts are `placement.json`, `filter_deployed.vtp`/`.stl`/`.json` and `vessel_deformed.vtp`,
     then `mesh.json`, `polyMesh.zip` (OpenFOAM, m), `mesh.vtu` and `mesh.msh` (mm), `filter_meshed.vtp`,
     `log.checkMesh` and `mesh.png`, then `metrics.json`, `flow.vtu`, `wall_shear_*.vtp`, `slices.png`/`.vtp`,
-    `residuals.json` and the solver's logs `cfd-log.*` (kept also when the solver fails).
+    `residuals.json`, `boundary_*.vtp` and the solver's logs `cfd-log.*` (kept also when the solver fails),
+    then `capture.json`, `capture.png` and `trajectories.vtp`.
     """
-    source = get_owned(session, Job, body.segmentation_job_id, tenant)
+    source = finished_segmentation(session, body.segmentation_job_id, tenant)
+    job = placement_job(body, find_design(session, tenant, body.filter)[0], source, tenant)
+    queue_job(request, session, job)
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    return job_public(session, job)
+
+
+def finished_segmentation(session: Session, job_id: str, tenant: str) -> Job:
+    """The tenant's succeeded segmentation job with a vessel surface; 404, 409 or 422 otherwise."""
+    source = get_owned(session, Job, job_id, tenant)
     if source.kind != "segmentation":
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, f"job {source.id} is not a segmentation job")
     if source.state != JobState.succeeded:
@@ -39,11 +59,12 @@ def request_placement(body: PlacementRequest, request: Request, response: Respon
     surfaces = session.scalars(select(Artifact).where(Artifact.job_id == source.id, Artifact.kind == "surface"))
     if not any(a.filename.endswith(".vtp") for a in surfaces):
         raise HTTPException(status.HTTP_409_CONFLICT, f"segmentation job {source.id} has no vessel surface")
-    design, _ = find_design(session, tenant, body.filter)
-    stages = PLACEMENT_STAGES if body.cfd is not None else PLACEMENT_STAGES[:-1]
-    job = Job(id=new_id(), tenant=tenant, study_id=source.study_id, kind="placement", stages=stages,
-              request={**body.model_dump(mode="json"), "design": design.model_dump(mode="json")},
-              task_ids=[new_id() for _ in stages])
-    queue_job(request, session, job)
-    response.headers["Location"] = f"/v1/jobs/{job.id}"
-    return job_public(session, job)
+    return source
+
+
+def placement_job(body: PlacementRequest, design: FilterDesign, source: Job, tenant: str, **extra) -> Job:
+    """A new placement job for ``body`` (its design resolved), with ``extra`` keys in its stored request."""
+    stages = placement_stages(body)
+    return Job(id=new_id(), tenant=tenant, study_id=source.study_id, kind="placement", stages=stages,
+               request={**body.model_dump(mode="json"), "design": design.model_dump(mode="json"), **extra},
+               task_ids=[new_id() for _ in stages])
