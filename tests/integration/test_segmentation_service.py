@@ -259,7 +259,6 @@ def test_a_plan_places_meshes_solves_and_ranks_two_designs_through_the_service(s
     assert segmented["state"] == "succeeded", (segmented, worker_log.read_text()[-3000:])
     body = {"segmentation_job_id": segmented["id"], "filters": ["g2x-like", "venatech-like"],
             "positions_below_renal_mm": [2.0], "placement": {"wall": {"deformable": False}},
-            "mesh": {"size_mm": 2.0, "layers": 3, "first_layer_mm": 0.2},
             "cfd": {"max_iterations": 20}, "capture": {"releases": 20, "clot_diameters_mm": [5.0]}}
     assert client.post("/v1/plans", json={**body, "filters": ["g2x-like", "nonexistent"]},
                        headers=auth()).status_code == 404
