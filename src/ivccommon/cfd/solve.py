@@ -18,9 +18,11 @@ wall is half the first prism layer. Where the dual fails checkMesh (inverted cel
 concave corners of the mesh, as at some filter wires), the solver falls back to the mesher's cells
 and says so.
 
-The solver starts from rest: potentialFoam's reconstructed velocity on our tetrahedral meshes was
-wrong by orders of magnitude (v1912; "interpolated velocity error" 30–50, on a hexahedral box it
-is exact), and SIMPLEC from rest converges in a few hundred iterations. Recirculation is flow
+The solver starts from rest, not from potentialFoam's field: on the tetrahedra potentialFoam's
+reconstructed velocity was wrong by orders of magnitude (v1912; "interpolated velocity error"
+30–50), and on the dual of the Poiseuille tube, with ``-initialiseUBCs`` so that the flow-rate
+inlets carry their flux (error 0.16), simpleFoam then needed 730 iterations against 82 from rest
+(2026-12-17). Recirculation is flow
 against the main direction: behind a filter, the cells within its radius from its legs to 60 mm
 past its apex whose velocity points back along its axis; without a filter, the cells whose velocity
 points from the outlets back towards the inlets.
