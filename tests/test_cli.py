@@ -145,3 +145,27 @@ def test_place_a_filter_from_the_command_line(tmp_path, capsys):
         assert (out / name).stat().st_size > 0
     assert main(["place", str(vessel), "--filter", "g2x-like", "--out", str(out), "--apex", "0,0,0"]) == 2
     assert "apex_mm and axis go together" in capsys.readouterr().err
+
+
+def test_a_plan_from_the_command_line(tmp_path, capsys):
+    """The whole chain in one command on the phantom: one design placed where it fits and where it does not (too
+    low: its legs would reach the iliac confluence), a few solver iterations, a few clots; ranked and reported."""
+    from ivccommon.imaging.io import write_volume
+    from ivccommon.imaging.phantom import make_phantom
+
+    phantom = make_phantom("idealized", "patient")
+    image = write_volume(phantom.ct, tmp_path / "ct.nrrd")
+    seed = ",".join(str(c) for c in phantom.info.seeds["ivc_infrarenal"])
+    out = tmp_path / "plan"
+    assert main(["plan", str(image), "--seed", seed, "--filters", "g2x-like,no-such-design", "--out", str(out)]) == 2
+    assert "no-such-design" in capsys.readouterr().err and not out.exists()  # refused before the long work
+    assert main(["plan", str(image), "--seed", seed, "--filters", "g2x-like", "--positions", "2,60", "--out", str(out),
+                 "--rigid-wall", "--max-iterations", "10", "--releases", "5", "--clot-diameters-mm", "5"]) == 0
+    ranking = json.loads((out / "plan.json").read_text())["ranking"]
+    assert [(r["position"], r["rank"]) for r in ranking] == [("2 mm below the renal veins", 1),
+                                                             ("60 mm below the renal veins", None)]
+    assert ranking[1]["reasons"][0].startswith("failed: place:")
+    for name in ("placement/placement.json", "mesh/mesh.json", "flow/metrics.json", "capture/capture.json"):
+        assert (out / "g2x-like-2mm" / name).is_file(), name
+    page = (out / "plan.html").read_text()
+    assert page.count("<img") >= 4 and "60 mm below the renal veins" in page

@@ -261,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--rigid-wall", action="store_true", help="keep the vessel wall rigid")
     plan.add_argument("--size-mm", type=float, default=None, help="global CFD cell size, mm (default 1)")
     plan.add_argument("--cores", type=int, default=None, help="MPI processes of the flow solver (default 1)")
+    plan.add_argument("--max-iterations", type=int, default=None, help="flow solver iterations at most (3000)")
     plan.add_argument("--releases", type=int, default=None, help="clots released per kind (default 200)")
     plan.add_argument("--clot-diameters-mm", dest="clot_diameters_mm", type=_numbers, default=None,
                       metavar="D,D,...", help="clot diameters, mm (default: 3,5)")
@@ -413,7 +414,7 @@ def _plan(args: argparse.Namespace) -> None:
         PlanRequest, segmentation_job_id="cli", filters=args.filters, positions_below_renal_mm=args.positions,
         placement=PlacementParams(wall=VesselWallParams(deformable=not args.rigid_wall)),
         mesh=_validated(MeshParams, **given(size_mm=args.size_mm)),
-        cfd=_validated(CfdParams, **given(cores=args.cores)),
+        cfd=_validated(CfdParams, **given(cores=args.cores, max_iterations=args.max_iterations)),
         capture=_validated(CaptureParams, **given(releases=args.releases, clot_diameters_mm=args.clot_diameters_mm)))
     designs = {name: load_design(name) for name in request.filters}  # unknown names fail before the long work
     progress = Progress("plan")
