@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +18,7 @@ import numpy as np
 from ivccommon.devices.model import FilterDesign, design_facts
 from ivccommon.imaging.volume import LabelMap, Volume
 from ivccommon.placement.site import fit_warnings, placement_site
+from ivccommon.progress import ProgressCallback
 from ivccommon.schemas import (
     BranchEnd,
     CenterlineParams,
@@ -44,7 +44,6 @@ from ivccommon.surface.remeshing import remesh_isotropic
 from ivccommon.surface.smoothing import smooth_surface
 from ivccommon.surface.voxelization import label_from_surface
 
-ProgressCallback = Callable[[float, str], None]
 DEMO_DESIGNS = ("g2x-like", "venatech-like")
 
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -31,9 +30,9 @@ import numpy as np
 from ivccommon.capture.field import FlowField
 from ivccommon.capture.motion import Clot, Medium, step_velocity
 from ivccommon.errors import InvalidInputError
+from ivccommon.progress import ProgressCallback
 from ivccommon.schemas import CaptureParams, CaptureReport, CaptureResult
 
-ProgressCallback = Callable[[float, str], None]
 GRAVITY_M_S2 = 9.81
 POSTURE_GRAVITY = {"supine": (0.0, 1.0, 0.0), "upright": (0.0, 0.0, -1.0)}
 """Gravity's direction in LPS (x left, y posterior, z superior): supine it pulls posterior, upright inferior."""

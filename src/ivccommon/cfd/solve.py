@@ -35,7 +35,6 @@ import math
 import re
 import shutil
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -43,10 +42,10 @@ import numpy as np
 from ivccommon.cfd.case import write_case
 from ivccommon.errors import IvcError
 from ivccommon.openfoam import FoamError, parse_checkmesh, read_field, run_tool, stream_tool
+from ivccommon.progress import ProgressCallback
 from ivccommon.report.figures import flow_slices_figure
 from ivccommon.schemas import CfdMetrics, CfdParams, WallShear
 
-ProgressCallback = Callable[[float, str], None]
 DUAL_FEATURE_ANGLE_DEG = 60
 """Edges sharper than this (cap rims) stay edges of the dual mesh."""
 LEVEL_TOLERANCE = 0.01

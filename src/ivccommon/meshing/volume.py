@@ -15,7 +15,6 @@ import json
 import re
 import shutil
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import meshio
@@ -34,13 +33,13 @@ from ivccommon.meshing.filter import (
 )
 from ivccommon.meshing.layers import MIN_THICKNESS_SHARE, grow_layers
 from ivccommon.openfoam import parse_checkmesh, run_tool, set_patch_types, write_minimal_system
+from ivccommon.progress import ProgressCallback
 from ivccommon.report.figures import mesh_figure
 from ivccommon.schemas import MeshCellCounts, MeshParams, MeshReport, RemeshParams
 from ivccommon.surface.mesh import SurfaceMesh, write_surface
 from ivccommon.surface.reconstruction import is_closed_manifold
 from ivccommon.surface.remeshing import remesh_isotropic
 
-ProgressCallback = Callable[[float, str], None]
 REMESH_TOLERANCE = 0.25
 """The wall is remeshed when its mean edge differs from ``size_mm`` by more than this share."""
 WALL_PATCHES = ("wall", FILTER)

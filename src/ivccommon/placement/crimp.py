@@ -72,8 +72,7 @@ from ivccommon.devices.model import FilterDesign
 from ivccommon.errors import InvalidInputError, IvcError
 from ivccommon.placement.device_model import DeviceBeamModel, beam_model_from_design
 from ivccommon.placement.solver import SolverResult, SolverSettings, StaticSolver
-
-ProgressCallback = Callable[[float, str], None]
+from ivccommon.progress import ProgressCallback
 
 SHEATH_MARGIN_MM = 0.05  # the sheath starts (and ends) this far outside the free outer radius
 PRESTRAIN_LIMIT = 0.06  # docs/science.md §8: the prestrain from sheathing should stay below ~6 %

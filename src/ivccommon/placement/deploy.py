@@ -105,10 +105,9 @@ from ivccommon.placement.device_model import DeviceBeamModel
 from ivccommon.placement.site import PlacementSite
 from ivccommon.placement.solver import SolverResult
 from ivccommon.placement.wall import VesselWall, closest_points_on_triangles
+from ivccommon.progress import ProgressCallback
 from ivccommon.schemas import PlacementMemberResult, PlacementParams, PlacementResult
 from ivccommon.surface.mesh import SurfaceMesh, write_surface
-
-ProgressCallback = Callable[[float, str], None]
 
 PENETRATION_TOLERANCE_MM = 0.05  # hooks and legs may not cross the wall by more than this
 TILT_LIMIT_DEG = 15.0  # science.md §8: a tilt above 15° is clinically significant

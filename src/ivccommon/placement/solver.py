@@ -56,10 +56,10 @@ from ivccommon.placement.beam import (
     skew,
 )
 from ivccommon.placement.sections import FibreSection
+from ivccommon.progress import ProgressCallback
 
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
 _ROUNDOFF = 1e-12  # a correction below this × the model size is converged whatever the residual
-ProgressCallback = Callable[[float, str], None]
 
 
 class ExternalForce(Protocol):

@@ -30,13 +30,14 @@ The seed window, rim step and hole filling are those of :mod:`region_growing`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy import ndimage
 
 from ivccommon.errors import SeedError
 from ivccommon.imaging.volume import LabelMap, Volume
+from ivccommon.progress import ProgressCallback
 from ivccommon.schemas import GradientGrowingParams
 from ivccommon.segmentation.masks import bounding_box
 from ivccommon.segmentation.region_growing import (
@@ -47,8 +48,6 @@ from ivccommon.segmentation.region_growing import (
     values_around_seeds,
 )
 from ivccommon.segmentation.seeds import seed_indices
-
-ProgressCallback = Callable[[float, str], None]
 
 
 def gradient_magnitude_mm(array: np.ndarray, spacing_mm: Sequence[float], sigma_mm: float) -> np.ndarray:

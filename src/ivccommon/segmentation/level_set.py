@@ -24,7 +24,7 @@ contour are therefore dropped.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -32,11 +32,10 @@ from skimage.segmentation import inverse_gaussian_gradient, morphological_geodes
 
 from ivccommon.errors import EmptyResultError, InvalidInputError
 from ivccommon.imaging.volume import LabelMap, Volume
+from ivccommon.progress import ProgressCallback
 from ivccommon.schemas import LevelSetParams
 from ivccommon.segmentation.masks import bounding_box
 from ivccommon.segmentation.seeds import seed_indices
-
-ProgressCallback = Callable[[float, str], None]
 
 RESTORE_VOXELS = 1
 """Initial voxels within this many voxels of the evolved contour are given back (see the module docstring)."""

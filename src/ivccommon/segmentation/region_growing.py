@@ -19,7 +19,7 @@ statistics, the rim rule and the checks that make the result trustworthy are wri
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -27,12 +27,11 @@ from skimage.morphology import flood
 
 from ivccommon.errors import EmptyResultError, SeedError
 from ivccommon.imaging.volume import LabelMap, Volume
+from ivccommon.progress import ProgressCallback
 from ivccommon.schemas import RegionGrowingParams
 from ivccommon.segmentation.leak_guard import cut_leaks
 from ivccommon.segmentation.masks import bounding_box, fill_holes
 from ivccommon.segmentation.seeds import refuse_seed_outside_blood, seed_indices
-
-ProgressCallback = Callable[[float, str], None]
 
 
 def values_around_seeds(array: np.ndarray, seeds_kji: np.ndarray, spacing_mm, radius_mm: float) -> list[np.ndarray]:

@@ -40,9 +40,8 @@ from skimage.graph import MCP_Geometric
 
 from ivccommon.errors import EmptyResultError, InvalidInputError, SeedError
 from ivccommon.imaging.volume import LabelMap, Volume, VolumeGeometry
+from ivccommon.progress import ProgressCallback
 from ivccommon.schemas import ScissorsParams
-
-ProgressCallback = Callable[[float, str], None]
 
 __all__ = ["check_control_points", "intelligent_scissors", "read_control_points", "slice_cost", "trace_slice"]
 
