@@ -217,3 +217,21 @@ def test_placement_requests_are_checked_before_any_job(client, dicom_series):
     bad = client.post("/v1/placements", json={**body, "placement": {"apex_mm": [0, 0, 0]}}, headers=auth())
     assert bad.status_code == 422 and "apex_mm and axis go together" in json.dumps(bad.json())
     assert client.post("/v1/placements", json=body).status_code == 401
+
+
+def test_plan_requests_are_checked_before_any_job(client, dicom_series):
+    study = upload(client, dicom_series).json()
+    queued = client.post(f"/v1/studies/{study['id']}/segmentations",
+                         json={"segmentation": {"seeds_mm": [[0, 0, 20]]}}, headers=auth()).json()
+    body = {"segmentation_job_id": queued["id"], "filters": ["g2x-like", "venatech-like"]}
+    not_done = client.post("/v1/plans", json=body, headers=auth())
+    assert not_done.status_code == 409 and "once it has succeeded" in not_done.json()["detail"]
+    assert client.post("/v1/plans", json=body, headers=auth("beta")).status_code == 404  # not beta's job
+    for changes, message in (({"filters": ["g2x-like", "g2x-like"]}, "each filter once"),
+                             ({"positions_below_renal_mm": [2, 2]}, "each position once"),
+                             ({"filters": []}, "at least 1 item"),
+                             ({"placement": {"apex_mm": [0, 0, 0], "axis": [0, 0, 1]}}, "not at an explicit apex")):
+        bad = client.post("/v1/plans", json={**body, **changes}, headers=auth())
+        assert bad.status_code == 422 and message in json.dumps(bad.json()), (changes, bad.text)
+    assert client.post("/v1/plans", json=body).status_code == 401
+    assert client.get(f"/v1/plans/{queued['id']}", headers=auth()).status_code == 404  # a job, not a plan
