@@ -78,7 +78,8 @@ def test_progress_is_overall_and_the_last_stage_finishes_the_job(tasks):
     tasks.run_stage(job_id, "segment", lambda context: context.progress(0.5, "halfway"))
     assert job_of(tasks, job_id).progress == pytest.approx(0.5 / 3, abs=1e-4)  # stored to 4 decimals
     tasks.run_stage(job_id, "centerline", lambda context: None)
-    assert job_of(tasks, job_id).state == "running"
+    waiting = job_of(tasks, job_id)
+    assert waiting.state == "running" and waiting.message == "centerline: done; surface waits for a worker"
     tasks.run_stage(job_id, "surface", lambda context: None)
     job = job_of(tasks, job_id)
     assert (job.state, job.progress) == ("succeeded", 1.0)

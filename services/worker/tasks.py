@@ -185,6 +185,11 @@ def run_stage(job_id: str, stage: str, work: Callable[[StageContext], None]) -> 
             raise Ignore() from None
     if context.stage_index == context.stage_count - 1:
         _finish(job_id, JobState.succeeded)
+    else:  # the next stage is queued behind whatever else the workers have to do
+        with Session.begin() as session:
+            waiting = session.get(Job, job_id)
+            if waiting.state == JobState.running:
+                waiting.message = f"{stage}: done; {job.stages[context.stage_index + 1]} waits for a worker"
 
 
 def _finish(job_id: str, state: JobState, *, error: str | None = None) -> None:
