@@ -161,6 +161,8 @@ def test_bad_input_is_refused(tube_flow, tmp_path):
         run_capture(tmp_path, tmp_path / "out")
     with pytest.raises(InvalidInputError, match="a 19.5 mm clot fits none of the inlets"):
         run_capture(root / "flow", tmp_path / "out", CaptureParams(clot_diameters_mm=[19.5], releases=5))
+    with pytest.raises(InvalidInputError, match=r"no inlet named inlet_renal_left; the flow's inlets are \['inlet'\]"):
+        run_capture(root / "flow", tmp_path / "out", CaptureParams(release_inlets=["inlet_renal_left"], releases=5))
     with pytest.raises(ValueError, match="between 0.5 and 20 mm"):
         CaptureParams(clot_diameters_mm=[30.0])
 

@@ -243,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
                          metavar="D,D,...", help="clot diameters, mm (default: 3,5)")
     capture.add_argument("--shapes", type=lambda text: [s.strip() for s in text.split(",")], default=None,
                          metavar="sphere,cylinder", help="clot shapes (default: sphere)")
+    capture.add_argument("--release-inlets", dest="release_inlets", default=None, metavar="PATCH,PATCH",
+                         type=lambda text: [s.strip() for s in text.split(",")],
+                         help="inlets the clots start from (default: all but the renal veins)")
     add_model_options(capture, CaptureParams)
 
     plan = commands.add_parser(

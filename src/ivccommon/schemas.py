@@ -557,6 +557,9 @@ class CaptureParams(BaseModel):
     shapes: list[Literal["sphere", "cylinder"]] = Field(["sphere"], min_length=1, max_length=2)
     length_ratio: float = Field(3.0, ge=1, le=10, description="cylinders' length / diameter")
     releases: int = Field(200, ge=1, le=20000, description="clots released per shape and diameter")
+    release_inlets: list[str] | None = Field(
+        None, max_length=20, description="inlet patches the clots start from, in proportion to their inflow; "
+        "default: every inlet but the renal veins (they join above an infrarenal filter, their clots never meet it)")
     density_kg_m3: float = Field(1080.0, gt=900, lt=1300, description="clot density, kg/m³ (assumed, science.md §7)")
     posture: Literal["supine", "upright"] = Field("supine", description="gravity along the patient's posterior "
                                                   "(supine) or inferior (upright) axis, LPS")

@@ -12,7 +12,8 @@ touching them and moved less than a tenth of its diameter in ``SETTLE_S``. One t
 outlet's plane has *escaped*. One resting elsewhere or still moving after ``max_time_s`` is
 *undecided*. Efficiency = captured / released, with Wilson's 95 % interval.
 
-Releases: positions on the inlet faces drawn with probability proportional to each face's inflow,
+Releases: by default at every inlet but the renal veins (clots from the legs and pelvis; the renal
+veins join above an infrarenal filter), positions on their faces drawn in proportion to each face's inflow,
 among faces far enough from the rim for the clot to fit, each clot starting one radius inside with
 the blood's velocity there. The step is set each time so that no clot moves more than
 ``STEP_MM``, far less than a clot's radius, so no clot tunnels through a wire.
@@ -53,8 +54,9 @@ ASSUMPTIONS = [
     "contact with the wall and the wires removes the velocity into them: no friction, no bounce, no adhesion",
     "the wires are the deployed filter's, all of them, also those the mesher cut near the wall; the flow "
     "went around the meshed ones only",
-    "captured: resting against the wires; escaped: through an outlet; released at the inlets in proportion "
-    "to their inflow",
+    "captured: resting against the wires; escaped: through an outlet",
+    "released at the inlets below the renal veins (deep-vein clots come from the legs and pelvis; the renal "
+    "veins join above an infrarenal filter) unless told otherwise, in proportion to their inflow",
 ]
 
 
@@ -72,10 +74,11 @@ def run_capture(result_dir: Path, out_dir: Path, params: CaptureParams | None = 
     medium = Medium(field.density_kg_m3, field.nu_m2_s, gravity)
     kinds = [Clot(shape, d * 1e-3, params.length_ratio) for shape in params.shapes for d in params.clot_diameters_mm]
     rng = np.random.default_rng(params.seed)
+    sources = release_ports(field, params.release_inlets)
     results, paths, warnings = [], [], []
     for number, clot in enumerate(kinds):
         label = f"{clot.shape} {clot.diameter_m * 1e3:g} mm"
-        start = _release(field, clot, params.releases, rng)
+        start = _release(field, clot, params.releases, rng, sources)
         fates, times, kept = _track(field, clot, medium, params, start, lambda f, m, n=number, k=label: report(
             (n + f) / len(kinds), f"{k}: {m}"))
         captured, escaped = int((fates == 1).sum()), int((fates == 2).sum())
@@ -112,11 +115,24 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
     return (round(max(0.0, centre - half), 6), round(min(1.0, centre + half), 6))
 
 
-def _release(field: FlowField, clot: Clot, count: int, rng: np.random.Generator) -> np.ndarray:
-    """Start positions (count, 3) m: inlet faces drawn by their inflow among those the clot fits at."""
+def release_ports(field: FlowField, names: list[str] | None) -> list:
+    """The inlets clots start from: those named, or every inlet but the renal veins (all if that leaves none)."""
+    if names is None:
+        chosen = [p for p in field.inlets if "renal" not in p.name] or field.inlets
+    else:
+        unknown = sorted(set(names) - {p.name for p in field.inlets})
+        if unknown:
+            raise InvalidInputError(f"no inlet named {', '.join(unknown)}; the flow's inlets are "
+                                    f"{[p.name for p in field.inlets]}")
+        chosen = [p for p in field.inlets if p.name in names]
+    return chosen
+
+
+def _release(field: FlowField, clot: Clot, count: int, rng: np.random.Generator, ports: list) -> np.ndarray:
+    """Start positions (count, 3) m: faces of ``ports`` drawn by their inflow among those the clot fits at."""
     radius = clot.contact_radius_m
     centres, inward, weights = [], [], []
-    for port in field.inlets:
+    for port in ports:
         faces = port.faces
         inflow = np.maximum(-(faces.velocity * faces.normals).sum(axis=1), 0.0) * faces.areas
         fits = field.vessel_depth(faces.centres) > radius * 1.05
@@ -125,7 +141,7 @@ def _release(field: FlowField, clot: Clot, count: int, rng: np.random.Generator)
         weights.append(inflow[fits])
     centres, inward, weights = np.concatenate(centres), np.concatenate(inward), np.concatenate(weights)
     if weights.sum() <= 0:
-        widest = max(2 * p.radius_m for p in field.inlets) * 1e3
+        widest = max(2 * p.radius_m for p in ports) * 1e3
         raise InvalidInputError(f"a {clot.diameter_m * 1e3:g} mm clot fits none of the inlets (the widest is about "
                                 f"{widest:.1f} mm across)")
     chosen = rng.choice(len(weights), size=count, p=weights / weights.sum())
