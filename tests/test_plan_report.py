@@ -73,8 +73,9 @@ def test_the_real_results_score_within_bounds_and_as_the_weighted_sum():
     by_name = {r.filter: r for r in rows}
     assert by_name["greenfield-like"].capture_efficiency == pytest.approx((0.25 + 0.42) / 2)
     assert by_name["greenfield-like"].fits_caval_diameter is True
-    assert by_name["venatech-like"].sub_scores["anchoring"] == 0.0  # 0 of its 6 legs touch the wall
-    assert any("0 of 6 legs" in r for r in by_name["venatech-like"].reasons)
+    # its 6 legs stay off the wall, its 6 side rails hold it: anchored by the rails, and the placement's warning shown
+    assert by_name["venatech-like"].sub_scores["anchoring"] == 1.0
+    assert any("6 members touch the wall (rail) for its 6 legs" in r for r in by_name["venatech-like"].reasons)
     assert any("poor anchoring" in r and r.startswith("placement: ") for r in by_name["venatech-like"].reasons)
     # The flow results carry no stagnation length (no filter in that mesh): half of flow scores 0, and it says so.
     assert all(r.sub_scores["flow"] == 0.5 and any("no stagnation" in t for t in r.reasons) for r in rows)
@@ -115,18 +116,19 @@ def test_missing_results_score_zero_and_say_so():
     assert row.capture_efficiency is None and row.fits_caval_diameter is None
     text = " | ".join(row.reasons)
     for phrase in ("no capture result", "no pressure drop", "no placement", "no penetration result",
-                   "no leg contact result", "fit scored 0"):
+                   "no wall contact result", "fit scored 0"):
         assert phrase in text
 
 
-def test_flow_is_scored_relative_to_the_candidates():
+def test_flow_scores_the_pressure_drop_against_the_lowest_and_the_stagnation_against_20_mm():
     rows = []
-    for name, drop, stagnation in (("a", 5.0, 10.0), ("b", 10.0, 10.0), ("c", 7.5, 10.0)):
+    for name, drop, stagnation in (("a", 60.0, 0.0), ("b", 60.6, 10.0), ("c", 120.0, 30.0)):
         c = candidate(position=name)
         c.cfd = c.cfd | {"pressure_drop_pa": drop, "stagnation_length_mm": stagnation}
         rows.append(c)
     flow = {r.position: r.sub_scores["flow"] for r in rank_candidates(rows)}
-    assert flow == {"a": 1.0, "b": 0.5, "c": 0.75}  # (pressure + stagnation) / 2, equal stagnations score 1
+    # (lowest / drop + clip(1 - L / 20 mm)) / 2: 1 % more drop costs 1 %, not the whole range
+    assert flow == pytest.approx({"a": 1.0, "b": (60 / 60.6 + 0.5) / 2, "c": 0.25}, abs=1e-4)
 
 
 def test_fit_wall_and_hooks():
@@ -203,5 +205,8 @@ def test_a_design_without_legs_is_anchored_by_its_wall_contacts():
     row = rank_candidates([basket])[0]
     assert row.sub_scores["anchoring"] == 1.0
     assert any("it has no legs" in reason for reason in row.reasons)
-    fewer = candidate("trapease-like", capture="capture-greenfield-like.json", legs_in_contact=2)
+    members = basket.placement["members"]
+    touching = [i for i, m in enumerate(members) if m["in_contact"]]
+    fewer = candidate("trapease-like", capture="capture-greenfield-like.json", members=[
+        m | {"in_contact": m["in_contact"] and i in touching[:2]} for i, m in enumerate(members)])
     assert rank_candidates([fewer])[0].sub_scores["anchoring"] == pytest.approx(2 / 3, abs=1e-4)  # rounded

@@ -7,15 +7,16 @@ in [0, 1]:
     score = 0.40 capture + 0.15 flow + 0.15 tilt + 0.10 wall + 0.10 anchoring + 0.10 fit
 
 - capture: the mean over the clot kinds (shape and size) of capture.json's efficiency, captured / released.
-- flow: (pressure + stagnation) / 2, each relative to the succeeded candidates that have the value:
-  (worst − x) / (worst − best), with best the smallest and worst the largest pressure_drop_pa (Pa) or
-  stagnation_length_mm (mm); 1 when all are equal. Relative: adding or removing a candidate can change it.
+- flow: (pressure + stagnation) / 2. pressure: lowest / x, x the candidate's pressure_drop_pa (Pa) and lowest the
+  smallest among the succeeded candidates (most of the drop is the renal inflow, the same for all: a ratio, not a
+  min–max range, so that 0.1 Pa between candidates stays 0.1 Pa). stagnation: clip(1 − L / 20 mm), L the
+  stagnation_length_mm behind the filter (20 mm, about a filter cone's length, an assumed scale).
 - tilt: clip(1 − tilt_deg / 15°, 0, 1); more than 15° is clinically significant (hinders retrieval).
 - wall: clip(1 − p / 0.5 mm, 0, 1), p the deeper of max_wall_penetration_mm and max_hook_penetration_mm;
   0.5 mm is the assumed vein wall thickness (docs/science.md §5), so a wire through the whole wall scores 0.
-- anchoring: legs_in_contact / legs, the share of the legs that touch the wall; for a design without legs (a
-  double basket's rails and struts, which placement.json then counts all as legs): min(1, members touching / 3),
-  three wall contacts being what holds a device centred.
+- anchoring: min(1, members touching the wall / legs): the wall contacts that hold the device, legs or side rails
+  (a VenaTech-like stands on its rails); for a design without legs (a double basket's rails and struts):
+  min(1, members touching / 3), three wall contacts being what holds a device centred.
 - fit: 1 when vessel_major_diameter_mm and vessel_minor_diameter_mm both lie within the design's
   indicated_caval_diameter_mm, else 0.
 
@@ -45,6 +46,9 @@ WEIGHTS = {"capture": 0.40, "flow": 0.15, "tilt": 0.15, "wall": 0.10, "anchoring
 MIN_WALL_CONTACTS = 3
 """Members touching the wall that hold a device without legs centred (anchoring sub-score 1)."""
 
+STAGNATION_SCALE_MM = 20.0
+"""Stagnation length behind the filter that scores 0 (assumed: about a filter cone's length), mm."""
+
 TILT_LIMIT_DEG = 15.0
 """Tilt above which a filter is clinically significantly tilted (docs/science.md §8), degrees."""
 
@@ -53,15 +57,16 @@ WALL_THICKNESS_MM = 0.5
 
 SCORE_DEFINITION = (
     "score = 0.40 capture + 0.15 flow + 0.15 tilt + 0.10 wall + 0.10 anchoring + 0.10 fit, each sub-score in [0, 1]. "
-    "capture: mean capture efficiency over the clot kinds. flow: mean of the pressure drop and the stagnation length "
-    "behind the filter, each scored among the succeeded candidates from 1 (smallest) to 0 (largest), 1 if all equal. "
+    "capture: mean capture efficiency over the clot kinds. flow: mean of the lowest pressure drop among the candidates "
+    "over this one's, and 1 − the stagnation length behind the filter / 20 mm (clipped). "
     "tilt: 1 − tilt / 15°, clipped to [0, 1]. wall: 1 − deepest wire or hook penetration / 0.5 mm (assumed wall "
-    "thickness), clipped. anchoring: share of the legs touching the wall (without legs: members touching / 3, at "
-    "most 1). fit: 1 if the vessel's major and minor "
+    "thickness), clipped. anchoring: members touching the wall (legs or rails) per leg, at most 1 (without legs: "
+    "members touching / 3, at most 1). fit: 1 if the vessel's major and minor "
     "diameters lie within the design's indicated caval range, else 0. A missing result scores 0 for its part.")
 
 PLAN_ASSUMPTIONS = [
-    "the score compares the candidates of this plan only: the flow sub-score is relative to them",
+    "the pressure part of the flow sub-score is relative to this plan's lowest pressure drop",
+    "a stagnation zone of 20 mm behind the filter scores 0 (an assumed scale, about a filter cone's length)",
     f"the vein wall is {WALL_THICKNESS_MM} mm thick (assumed; no source found)",
     "wall shear stress, recirculation volume, contact forces and strains are shown but not scored",
 ]
@@ -135,7 +140,7 @@ def write_plan_report(candidates: list[PlanCandidate], out_dir: Path, *, title: 
 
 def _rank(candidates: list[PlanCandidate]) -> list[tuple[PlanRanking, PlanCandidate]]:
     done = [c for c in candidates if c.state == "succeeded"]
-    spans = {key: _span([(c.cfd or {}).get(key) for c in done]) for key in ("pressure_drop_pa", "stagnation_length_mm")}
+    spans = {"pressure_drop_pa": _span([(c.cfd or {}).get("pressure_drop_pa") for c in done])}
     assessed = [(c, *_assess(c, spans)) for c in done]
     means = {k: sum(scores[k] for _, scores, _, _ in assessed) / max(1, len(assessed)) for k in WEIGHTS}
     pairs = []
@@ -170,18 +175,20 @@ def _assess(c: PlanCandidate, spans: dict) -> tuple[dict[str, float], dict[str, 
                        f"captures {efficiency:.0%} of clots on average ("
                        + ", ".join(f"{_kind(r)} {r['efficiency']:.0%}" for r in c.capture["results"]) + ")")
     flow, parts = 0.0, []
-    for key, what, unit in (("pressure_drop_pa", "pressure drop", "Pa"), ("stagnation_length_mm", "stagnation", "mm")):
-        value = (c.cfd or {}).get(key)
-        if value is None:
-            parts.append(f"no {what}" + (" (the flow mesh has no filter)" if c.cfd and key.startswith("stag") else "")
-                         + ": scored 0")
-            continue
-        best, worst = spans[key]
-        share = 1.0 if worst == best else (worst - value) / (worst - best)
+    drop, stagnation = (c.cfd or {}).get("pressure_drop_pa"), (c.cfd or {}).get("stagnation_length_mm")
+    if drop is None:
+        parts.append("no pressure drop: scored 0")
+    else:
+        lowest = spans["pressure_drop_pa"][0]
+        share = _clip(lowest / drop) if drop > 0 else 1.0
         flow += share / 2
-        standing = ("the same for all candidates" if worst == best else "the candidates' best" if share == 1
-                    else "the candidates' worst" if share == 0 else f"{share:.2f} from the worst to the best")
-        parts.append(f"{what} {value:.3g} {unit} ({standing})")
+        parts.append(f"pressure drop {drop:.3g} Pa" + (" (the candidates' lowest)" if drop == lowest else
+                                                       f" ({drop / lowest - 1:+.1%} on the lowest)"))
+    if stagnation is None:
+        parts.append("no stagnation" + (" (the flow mesh has no filter)" if c.cfd else "") + ": scored 0")
+    else:
+        flow += _clip(1 - stagnation / STAGNATION_SCALE_MM) / 2
+        parts.append(f"stagnation {stagnation:.3g} mm behind the filter (of a {STAGNATION_SCALE_MM:g} mm scale)")
     scores["flow"], says["flow"] = flow, "flow: " + "; ".join(parts)
     p = c.placement or {}
     tilt = p.get("tilt_deg")
@@ -193,15 +200,18 @@ def _assess(c: PlanCandidate, spans: dict) -> tuple[dict[str, float], dict[str, 
     scores["wall"] = _clip(1 - max(depths) / WALL_THICKNESS_MM) if depths else 0.0
     says["wall"] = (f"deepest wire or hook penetration {max(depths):.2g} mm of a {WALL_THICKNESS_MM:g} mm wall"
                     if depths else "no penetration result: wall safety scored 0")
-    legs, touching = p.get("legs"), p.get("legs_in_contact")
-    legged = any(m.get("kind") == "leg" for m in p.get("members", []))
-    if not legs or touching is None:
-        scores["anchoring"], says["anchoring"] = 0.0, "no leg contact result: anchoring scored 0"
-    elif legged:
-        scores["anchoring"], says["anchoring"] = touching / legs, f"{touching} of {legs} legs touch the wall"
+    members = p.get("members") or []
+    legs = sum(m.get("kind") == "leg" for m in members)
+    touching = [m for m in members if m.get("in_contact")]
+    kinds = ", ".join(sorted({m.get("kind", "?") for m in touching})) or "none"
+    if not members:
+        scores["anchoring"], says["anchoring"] = 0.0, "no wall contact result: anchoring scored 0"
+    elif legs:
+        scores["anchoring"] = min(1.0, len(touching) / legs)
+        says["anchoring"] = f"{len(touching)} members touch the wall ({kinds}) for its {legs} legs"
     else:
-        scores["anchoring"] = min(1.0, touching / MIN_WALL_CONTACTS)
-        says["anchoring"] = f"{touching} of its {legs} members (it has no legs) touch the wall"
+        scores["anchoring"] = min(1.0, len(touching) / MIN_WALL_CONTACTS)
+        says["anchoring"] = f"{len(touching)} of its {len(members)} members (it has no legs) touch the wall"
     fits = _fits(p)
     scores["fit"] = 1.0 if fits else 0.0
     says["fit"] = ("no vessel diameters or indicated range: fit scored 0" if fits is None else
