@@ -132,7 +132,7 @@ def candidate_figures(client: httpx.Client, candidate: dict) -> dict:
     started, finished = job["created_at"], job["finished_at"]
     return {"filter": candidate["filter"], "position": candidate["position"], "state": job["state"],
             "error": job["error"], "queued_to_finished": [started, finished],
-            "placement_s": placement.get("timings", {}).get("total"),
+            "placement_s": placement.get("timings", {}).get("total_s"),
             "mesh_s": round(sum(mesh.get("timings_s", {}).values()), 1) if mesh else None,
             "mesh_cells": mesh.get("cells", {}).get("total"), "checkmesh_ok": mesh.get("checkmesh_ok"),
             "cfd_s": flow.get("wall_time_s"), "cfd_iterations": flow.get("iterations"),
