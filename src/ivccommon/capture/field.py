@@ -77,8 +77,6 @@ class FlowField:
             wires = load_deployed(deployed)
             samples = wire_samples(wires, WIRE_SPACING_MM)
             self.filter_name = wires.design.name
-            self.filter_apex_m = np.asarray(wires.apex_mm) * 1e-3
-            self.filter_axis = np.asarray(wires.axis) / np.linalg.norm(wires.axis)
             self.wire_points, self.wire_radii = samples.points_mm * 1e-3, samples.radius_mm * 1e-3
         self._wires = cKDTree(self.wire_points) if len(self.wire_points) else None
 

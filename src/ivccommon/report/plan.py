@@ -140,8 +140,8 @@ def write_plan_report(candidates: list[PlanCandidate], out_dir: Path, *, title: 
 
 def _rank(candidates: list[PlanCandidate]) -> list[tuple[PlanRanking, PlanCandidate]]:
     done = [c for c in candidates if c.state == "succeeded"]
-    spans = {"pressure_drop_pa": _span([(c.cfd or {}).get("pressure_drop_pa") for c in done])}
-    assessed = [(c, *_assess(c, spans)) for c in done]
+    drops = [d for c in done if (d := (c.cfd or {}).get("pressure_drop_pa")) is not None]
+    assessed = [(c, *_assess(c, min(drops, default=None))) for c in done]
     means = {k: sum(scores[k] for _, scores, _, _ in assessed) / max(1, len(assessed)) for k in WEIGHTS}
     pairs = []
     for c, scores, sentences, notes in assessed:
@@ -166,7 +166,7 @@ def _rank(candidates: list[PlanCandidate]) -> list[tuple[PlanRanking, PlanCandid
                                  reasons=[f"failed: {c.error or 'no reason recorded'}"]), c) for c in failed]
 
 
-def _assess(c: PlanCandidate, spans: dict) -> tuple[dict[str, float], dict[str, str], list[str]]:
+def _assess(c: PlanCandidate, lowest_drop: float | None) -> tuple[dict[str, float], dict[str, str], list[str]]:
     """Sub-scores, one sentence per sub-score, and the stages' warnings of a succeeded candidate."""
     scores, says = {}, {}
     efficiency = _capture(c)
@@ -179,7 +179,7 @@ def _assess(c: PlanCandidate, spans: dict) -> tuple[dict[str, float], dict[str, 
     if drop is None:
         parts.append("no pressure drop: scored 0")
     else:
-        lowest = spans["pressure_drop_pa"][0]
+        lowest = lowest_drop
         share = _clip(lowest / drop) if drop > 0 else 1.0
         flow += share / 2
         parts.append(f"pressure drop {drop:.3g} Pa" + (" (the candidates' lowest)" if drop == lowest else
@@ -235,11 +235,6 @@ def _fits(placement: dict) -> bool | None:
         return None
     low, high = placement[keys[0]]
     return all(low <= placement[k] <= high for k in keys[1:])
-
-
-def _span(values: list) -> tuple[float, float] | None:
-    present = [v for v in values if v is not None]
-    return (min(present), max(present)) if present else None
 
 
 def _clip(x: float) -> float:
