@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import base64
 import copy
+import html
 import json
 import math
 import re
@@ -15,11 +16,28 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pytest  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.text import Text  # noqa: E402
 
-from ivccommon.report.plan import WEIGHTS, PlanCandidate, PlanReport, rank_candidates, write_plan_report  # noqa: E402
+from ivccommon.report.plan import (  # noqa: E402
+    COMPARISON,
+    PDF_COMPARISON,
+    PDF_MARGIN_IN,
+    WEIGHTS,
+    PlanCandidate,
+    PlanReport,
+    _comparison,
+    _pdf_pages,
+    _rank,
+    _recommendation,
+    _sections,
+    rank_candidates,
+    write_plan_report,
+)
 
 DATA = Path(__file__).parent / "data" / "plan"
 DATA_URI = re.compile(r"data:image/png;base64,[A-Za-z0-9+/=]+")
+PDF_PAGE = re.compile(rb"/Type\s*/Page(?!s)")
 
 
 def load(name: str) -> dict:
@@ -210,3 +228,115 @@ def test_a_design_without_legs_is_anchored_by_its_wall_contacts():
     fewer = candidate("trapease-like", capture="capture-greenfield-like.json", members=[
         m | {"in_contact": m["in_contact"] and i in touching[:2]} for i, m in enumerate(members)])
     assert rank_candidates([fewer])[0].sub_scores["anchoring"] == pytest.approx(2 / 3, abs=1e-4)  # rounded
+
+
+def a_plan(tmp_path: Path, pictures: dict[str, Path]) -> list[PlanCandidate]:
+    """The best with its three pictures, one with its mesh picture and a capture picture never made, one without
+    capture or pictures, and a failed one."""
+    best = candidate(position="2 mm below renal")
+    best.figures = dict(pictures)
+    venatech = candidate("venatech-like", position="10 mm below <renal>")
+    venatech.figures = {"mesh": pictures["mesh"], "capture": tmp_path / "never-made.png"}
+    return [venatech, best, candidate("g2x-like", capture=None), failed()]
+
+
+def pdf_pages(candidates: list[PlanCandidate], out: Path) -> tuple[PlanReport, list]:
+    """The report written to ``out`` and the PDF's pages (figures), laid out again from the same inputs."""
+    report = write_plan_report(candidates, out, title="IVC plan <patient 7>")
+    return report, list(_pdf_pages(report, _rank(candidates), out / "plan_capture.png"))
+
+
+def page_text(figure) -> str:
+    """All the text drawn on a page, each piece's lines joined by single spaces."""
+    return " | ".join(" ".join(t.get_text().split()) for t in figure.findobj(Text) if t.get_text())
+
+
+def flat(text: str) -> str:
+    return " ".join(text.split())
+
+
+def test_the_pdf_has_the_summary_a_page_per_candidate_and_the_score(tmp_path, pictures):
+    candidates = a_plan(tmp_path, pictures)
+    report, pages = pdf_pages(candidates, tmp_path / "plan")
+    data = (tmp_path / "plan" / "plan.pdf").read_bytes()
+    assert data.startswith(b"%PDF") and data.rstrip().endswith(b"%%EOF")
+    assert len(PDF_PAGE.findall(data)) == len(pages) == 1 + len(candidates) + 1
+    assert b"/Subject (IVC filter planning report)" in data and b"/Creator (ivc)" in data
+    assert b"/Title (IVC plan <patient 7>)" in data and b"/CreationDate" not in data
+    # the pictures the HTML embeds: the capture chart; the best's three; venatech's mesh (its capture.png is missing)
+    assert len(re.findall(rb"/Subtype\s*/Image", data)) == 1 + 3 + 1
+    assert [len(page.axes) for page in pages] == [1, 3, 1, 0, 0, 0]
+
+    texts = [page_text(page) for page in pages]
+    first = texts[0]
+    assert "IVC plan <patient 7>" in first and "3 of 4 candidates succeeded." in first
+    assert "Recommended: greenfield-like, 2 mm below renal" in first
+    assert flat(report.ranking[0].reasons[0]) in first
+    for c in candidates:
+        assert c.filter in first
+    assert "failed: place: the vessel is narrower than the sheath (3.0 mm)" in first
+    headings = [f"{r.rank}. " if r.rank else "failed: " for r in report.ranking]
+    for text, row, place in zip(texts[1:-1], report.ranking, headings, strict=True):
+        assert text.startswith(f"{place}{row.filter}, {row.position} |"), text[:80]
+    assert "10 mm below <renal>" in texts[2]
+    assert texts[-1].startswith("Score |") and flat(report.score_definition) in texts[-1]
+    for assumption in report.assumptions:
+        assert flat(assumption) in texts[-1]
+
+
+def test_the_html_and_the_pdf_say_the_same(tmp_path, pictures):
+    candidates = a_plan(tmp_path, pictures)
+    report, pages = pdf_pages(candidates, tmp_path / "plan")
+    page = DATA_URI.sub("", (tmp_path / "plan" / "plan.html").read_text(encoding="utf-8"))
+    html_text = flat(html.unescape(re.sub(r"<[^>]+>", " ", page.split("<body>", 1)[1])))
+    pdf_text = " | ".join(page_text(p) for p in pages)
+    pairs = _rank(candidates)
+    rows = [row for row, _ in pairs]
+    advice = _recommendation(report, rows)
+    said = [advice.lead, advice.detail, *advice.reasons, report.score_definition, *report.assumptions]
+    shown = [COMPARISON.index(name) for name in PDF_COMPARISON if name != "main reasons"]  # that one is shortened
+    said += [cells[i] for cells in _comparison(rows) for i in shown]
+    for section in _sections(pairs):
+        said += [section.heading, *(k for k, _ in section.numbers), *(v for _, v in section.numbers),
+                 *(caption for _, caption in section.pictures)]
+        said += [section.failure] if section.failure else section.reasons
+    assert len(said) > 80
+    for text in said:
+        assert flat(text) in html_text, text
+        assert flat(text) in pdf_text, text
+    assert "Recommended: greenfield-like, 2 mm below renal" in html_text  # not vacuous: the sentence is there
+
+
+def test_the_pdf_keeps_its_text_on_the_page_and_apart(tmp_path, pictures):
+    """A long title, a long failure, a filter name without spaces and eleven candidates: every piece of text
+    and every picture stays within the page, and none overlaps another."""
+    many = [candidate(position=f"{i} mm below the renal veins", tilt_deg=1.7 * i) for i in range(10)]
+    many[0].figures = dict(pictures)
+    many.append(PlanCandidate(filter="a-very-long-filter-name-without-any-spaces-at-all", position="x",
+                              state="failed", error="mesh: " + "a long failure message that goes on and on " * 8))
+    report = write_plan_report(many, tmp_path, title="IVC filter plan " + "with a very long title " * 6)
+    for number, page in enumerate(_pdf_pages(report, _rank(many), tmp_path / "plan_capture.png")):
+        renderer = FigureCanvasAgg(page).get_renderer()
+        margin, width, height = PDF_MARGIN_IN * page.dpi - 1, page.bbox.width, page.bbox.height  # pixels
+        boxes = [t.get_window_extent(renderer) for t in page.findobj(Text) if t.get_text().strip()]
+        boxes += [axis.get_window_extent(renderer) for axis in page.axes]
+        assert boxes
+        for box in boxes:  # within the margins
+            assert margin <= box.x0 and box.x1 <= width - margin, (number, box)
+            assert margin <= box.y0 and box.y1 <= height - margin, (number, box)
+        for i, one in enumerate(boxes):
+            for other in boxes[i + 1:]:
+                overlap_x = min(one.x1, other.x1) - max(one.x0, other.x0)
+                overlap_y = min(one.y1, other.y1) - max(one.y0, other.y0)
+                assert overlap_x <= 1 or overlap_y <= 1, (number, one, other)
+    assert len(PDF_PAGE.findall((tmp_path / "plan.pdf").read_bytes())) == 1 + 11 + 1
+
+
+def test_the_pdf_is_the_same_for_the_same_plan(tmp_path, pictures):
+    candidates = a_plan(tmp_path, pictures)
+    write_plan_report(candidates, tmp_path / "a", title="plan")
+    write_plan_report(candidates, tmp_path / "b", title="plan")
+    assert (tmp_path / "a" / "plan.pdf").read_bytes() == (tmp_path / "b" / "plan.pdf").read_bytes()
+    write_plan_report([failed()], tmp_path / "c", title="plan")
+    data = (tmp_path / "c" / "plan.pdf").read_bytes()
+    assert len(PDF_PAGE.findall(data)) == 3 and not list(tmp_path.glob("*/.plan.pdf.part"))

@@ -382,7 +382,8 @@ def _report(context: StageContext) -> None:
         context.save(out / name, kind=kind, media_type=media_type, parameters={})
 
 
-PLAN_ARTIFACTS = {"plan.json": ("plan", "application/json"), "plan.html": ("report", "text/html")}
+PLAN_ARTIFACTS = {"plan.json": ("plan", "application/json"), "plan.html": ("report", "text/html"),
+                  "plan.pdf": ("report", "application/pdf")}
 CAPTURE_INPUTS = (("flow", ".vtu"), ("cfd-metrics", ".json"), ("wall-shear", "_vessel.vtp"), ("flow-boundary", ".vtp"))
 CAPTURE_ARTIFACTS = {
     "capture.json": ("capture", "application/json"),

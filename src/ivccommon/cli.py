@@ -252,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
         "plan", help="compare filter designs and positions in a patient's CT: the whole chain, ranked",
         description="Segment IMAGE from --seed, build the vessel surface, then for every design at every position: "
         "place, mesh, solve the flow and count the clots caught; rank them. Writes DIR/plan.json, DIR/plan.html "
-        "(the report, self-contained) and one directory per candidate.")
+        "(the report, self-contained), DIR/plan.pdf (the same report) and one directory per candidate.")
     plan.add_argument("image", type=Path, help=".nrrd, .nii, .nii.gz or a DICOM series directory")
     plan.add_argument("--seed", type=parse_point, action="append", default=[], required=True, metavar="X,Y,Z",
                       help="seed point in the IVC, LPS mm (repeatable)")
@@ -434,7 +434,7 @@ def _plan(args: argparse.Namespace) -> None:
     best = next((r for r in plan.ranking if r.rank == 1), None)
     progress.done(f"{plan.succeeded} of {plan.candidates} candidates ran; best: "
                   f"{f'{best.filter}, {best.position}' if best else 'none'}")
-    for name in ("plan.json", "plan.html"):
+    for name in ("plan.json", "plan.html", "plan.pdf"):
         print(args.out / name)
 
 

@@ -126,8 +126,8 @@ def run_plan(vessel: SurfaceMesh, centerline: Centerline | None, measurements: V
              progress: ProgressCallback | None = None):
     """Every design of ``request`` at every position, one after the other in this process: place, mesh, flow
     and capture into ``out_dir/<design>-<position>mm/``, then the ranking and report (``plan.json``,
-    ``plan.html``). A candidate that fails (a design that cannot be placed there, a mesh or solver failure) is
-    reported as failed with its reason; the others go on. Returns the :class:`PlanReport`."""
+    ``plan.html``, ``plan.pdf``). A candidate that fails (a design that cannot be placed there, a mesh or solver
+    failure) is reported as failed with its reason; the others go on. Returns the :class:`PlanReport`."""
     from ivccommon.capture import run_capture
     from ivccommon.cfd import run_cfd
     from ivccommon.devices.model import catalog_design
@@ -248,7 +248,7 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", design_names: tuple[s
     ``surface.vtp`` / ``surface.stl`` with ``surface.json`` and ``surface.png``, then a plan comparing
     ``design_names`` 2 mm below the renal veins (``plan/``: each placed against a rigid wall, the
     elastic wall does not converge everywhere yet, meshed, its flow solved and its clot capture
-    counted; ``plan.json`` and ``plan.html`` rank them), and ``summary.json``.
+    counted; ``plan.json``, ``plan.html`` and ``plan.pdf`` rank them), and ``summary.json``.
     """
     from ivccommon.imaging.io import read_volume, write_volume
     from ivccommon.imaging.phantom import make_phantom, write_phantom
@@ -328,7 +328,7 @@ def run_demo(out_dir: Path, *, anatomy: str = "idealized", design_names: tuple[s
         "outputs": {name: str(out_dir / name) for name in
                     ("dicom", "truth.nrrd", "phantom.json", "label.nrrd", "segmentation.png", "centerline.vtp",
                      "measurements.json", "surface.vtp", "surface.stl", "surface.json", "surface.png",
-                     "plan/plan.json", "plan/plan.html")},
+                     "plan/plan.json", "plan/plan.html", "plan/plan.pdf")},
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     report(1.0, "done")

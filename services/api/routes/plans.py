@@ -43,9 +43,9 @@ class PlanPublic(JobPublic):
 def request_plan(body: PlanRequest, request: Request, response: Response, session: SessionDep,
                  tenant: TenantDep) -> PlanPublic:
     """Queue every design at every position as a placement job, and a plan job that ranks them once all are
-    done. The plan job's artifacts are `plan.json` (the ranking with its reasons and the score's definition)
-    and `plan.html` (the self-contained report with the pictures); each candidate's own artifacts stay with
-    its placement job (see POST /v1/placements)."""
+    done. The plan job's artifacts are `plan.json` (the ranking with its reasons and the score's definition),
+    `plan.html` (the self-contained report with the pictures) and `plan.pdf` (the same report, A4); each
+    candidate's own artifacts stay with its placement job (see POST /v1/placements)."""
     source = finished_segmentation(session, body.segmentation_job_id, tenant)
     designs = {name: find_design(session, tenant, name)[0] for name in body.filters}
     plan_id = new_id()
