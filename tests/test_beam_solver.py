@@ -27,6 +27,7 @@ from ivccommon.placement import (
     rotation_log,
 )
 from ivccommon.placement.beam import element_frame
+from ivccommon.placement.crimp import ContinuationStats, CrimpError, ViscousDamping, drive_parameter
 
 E_NITINOL = 35877.0  # MPa, austenite (science.md §5)
 
@@ -192,22 +193,28 @@ def test_end_moment_rolls_cantilever_into_full_circle(direction, axis):
 
 
 # ----------------------------------------------------------------- Lee's frame
-def test_lee_frame_first_limit_load_and_snap_through():
-    length, modulus = 120.0, 720.0
+def lee_frame() -> tuple[BeamModel, int]:
+    """Lee's frame (science.md §9): two 120 mm members, 2 × 3 mm section, E = 720 MPa, pinned ends, in the
+    x–y plane; returns the model and the node 24 mm from the corner where the load acts."""
     section = rectangular_section(2.0, 3.0)  # A = 6, I_z (in-plane, local y in the plane) = 3·2³/12 = 2
-    assert section.fibre_area_sum == pytest.approx(6.0)
-    assert section.fibre_i_z == pytest.approx(2.0)
-    material = LinearElastic("lee", modulus)
+    material = LinearElastic("lee", 720.0)
     model = BeamModel()
-    column = model.add_nodes(np.column_stack([np.zeros(11), np.linspace(0.0, length, 11), np.zeros(11)]))
-    beam = model.add_nodes(np.column_stack([np.linspace(12.0, length, 10), np.full(10, length), np.zeros(10)]))
+    column = model.add_nodes(np.column_stack([np.zeros(11), np.linspace(0.0, 120.0, 11), np.zeros(11)]))
+    beam = model.add_nodes(np.column_stack([np.linspace(12.0, 120.0, 10), np.full(10, 120.0), np.zeros(10)]))
     model.add_polyline(list(column), section, material)
     model.add_polyline([int(column[-1]), *beam.tolist()], section, material)
     for n in range(model.n_nodes):
         model.fix(n, ("uz", "rx", "ry"))
     model.fix(int(column[0]), ("ux", "uy"))  # pinned
     model.fix(int(beam[-1]), ("ux", "uy"))  # pinned
-    load_node = int(beam[1])  # 24 mm from the corner
+    return model, int(beam[1])
+
+
+def test_lee_frame_first_limit_load_and_snap_through():
+    section = rectangular_section(2.0, 3.0)
+    assert section.fibre_area_sum == pytest.approx(6.0)
+    assert section.fibre_i_z == pytest.approx(2.0)
+    model, load_node = lee_frame()
     assert model.coordinates[load_node] == pytest.approx([24.0, 120.0, 0.0])
     model.add_load(load_node, "uy", -1.0)
     t0 = time.perf_counter()
@@ -231,23 +238,63 @@ def test_lee_frame_first_limit_load_and_snap_through():
 
 
 def test_lee_frame_displacement_control_agrees_with_arc_length():
-    model = BeamModel()
-    section = rectangular_section(2.0, 3.0)
-    material = LinearElastic("lee", 720.0)
-    column = model.add_nodes(np.column_stack([np.zeros(11), np.linspace(0.0, 120.0, 11), np.zeros(11)]))
-    beam = model.add_nodes(np.column_stack([np.linspace(12.0, 120.0, 10), np.full(10, 120.0), np.zeros(10)]))
-    model.add_polyline(list(column), section, material)
-    model.add_polyline([int(column[-1]), *beam.tolist()], section, material)
-    for n in range(model.n_nodes):
-        model.fix(n, ("uz", "rx", "ry"))
-    model.fix(int(column[0]), ("ux", "uy"))
-    model.fix(int(beam[-1]), ("ux", "uy"))
-    load_node = int(beam[1])
+    model, load_node = lee_frame()
     model.add_load(load_node, "uy", -1.0)
     result = StaticSolver(model).displacement_control(load_node, "uy", -60.0, n_steps=60)
     assert result.converged
     assert result.path.load_factor.max() == pytest.approx(1.856, rel=0.01)
     assert result.load_factor < result.path.load_factor.max()  # past the limit point
+
+
+@dataclass
+class DownwardLoad:
+    """A point load of ``value`` N in −y on one node, as an external force (a parameter to drive)."""
+
+    n_nodes: int
+    node: int
+    value: float = 0.0
+
+    def __call__(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, sparse.spmatrix]:
+        force = np.zeros((self.n_nodes, 6))
+        force[self.node, 1] = -self.value
+        return force, sparse.csr_matrix((6 * self.n_nodes, 6 * self.n_nodes))
+
+
+def test_damped_continuation_snaps_through_lees_frame_to_the_far_equilibrium():
+    """Past the limit load (1.856 N) the nearest equilibrium at 2 N lies on the far branch, 46 mm further down.
+    Halving the load step cannot get there; the damped solves of drive_parameter must, and they must end on the
+    undamped equilibrium that displacement control finds at that load (within 0.5 % of the deflection: the
+    reference is interpolated between 1 mm steps)."""
+    target = 2.0
+    model, node = lee_frame()
+    model.add_load(node, "uy", -1.0)
+    path = StaticSolver(model).displacement_control(node, "uy", -93.0, n_steps=93)
+    assert path.converged
+    v, lam = -path.path.displacements[:, node, 1], path.path.load_factor
+    far = v > 70.0  # after the snap, the load rises again
+    expected = float(np.interp(target, lam[far], v[far]))
+
+    def driven(damping: bool) -> float:
+        model, node = lee_frame()
+        load, damper = DownwardLoad(model.n_nodes, node), ViscousDamping(model.n_nodes)
+        model.add_external(load)
+        model.add_external(damper)
+        solver = StaticSolver(model, SolverSettings(max_iterations=12, max_cutbacks=0))
+
+        def apply(value: float, positions: np.ndarray | None) -> None:
+            load.value = value
+
+        stats = ContinuationStats()
+        result = drive_parameter(solver, apply, 0.0, target, max_cutbacks=2, stats=stats,
+                                 failure=lambda trial, current, cutbacks, message: f"no equilibrium at {trial:.4g} N",
+                                 damping=damper if damping else None, damping_coefficient=0.01)
+        assert stats.damped >= 1
+        assert damper.coefficient == 0.0  # the damping is off again: the state is the undamped equilibrium
+        return -float(result.displacements[node, 1])
+
+    with pytest.raises(CrimpError, match="no equilibrium at 1.8"):
+        driven(damping=False)
+    assert driven(damping=True) == pytest.approx(expected, rel=0.005)
 
 
 # ----------------------------------------------------------------- external forces

@@ -538,6 +538,8 @@ class PlacementResult(BaseModel):
     penalty_stiffness_n_per_mm: float
     newton_iterations: int
     cutbacks: int
+    damped_changes: int = Field(0, description="parameter changes (sheath, wall, hold) that halving could not take and "
+                                "damped solves did, settling to the undamped equilibrium (a snap or a slide)")
     n_elements: int
     n_dofs: int
     crimp_reused: bool = Field(False, description="the crimp was a copy of an earlier one (same design and sheath)")

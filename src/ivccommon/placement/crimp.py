@@ -46,9 +46,11 @@ fraction and the share of transformed fibres at the crimped state are reported t
 Reuse (virtual placement, :mod:`ivccommon.placement.deploy`): :func:`drive_parameter` is the generic
 continuation above — any parameter of the external forces (the sheath radius, a moving vessel wall, a
 holding spring) driven between single-step ``load_control`` calls with the predictor armed and halving
-cutbacks; :class:`SheathedDevice` (made by :func:`sheathe`) bundles a design's beam model, the sheath
-and the solver so that a caller may set its own supports and add its own external forces (wall
-contact) before crimping and releasing; :func:`crimped_figures` gives the prestrain figures.
+cutbacks, and, where halving cannot help (the equilibrium jumps), damped solves settling to the undamped
+equilibrium (:class:`ViscousDamping`); :class:`SheathedDevice` (made by :func:`sheathe`) bundles a
+design's beam model, the sheath and the solver so that a caller may set its own supports and add its
+own external forces (wall contact) before crimping and releasing; :func:`crimped_figures` gives the
+prestrain figures.
 
 Assumptions and limits: rigid, frictionless, coaxial sheath with the radius changing uniformly along
 the whole device (not a sheath advancing from the apex); quasi-static; isothermal at ``temperature_c``;
@@ -62,7 +64,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -77,6 +79,12 @@ from ivccommon.progress import ProgressCallback
 SHEATH_MARGIN_MM = 0.05  # the sheath starts (and ends) this far outside the free outer radius
 PRESTRAIN_LIMIT = 0.06  # docs/science.md §8: the prestrain from sheathing should stay below ~6 %
 DEFAULT_PENALTY_FACTOR = 100.0
+DAMPED_AFTER_CUTBACKS = 2  # a parameter change failing after this many halvings is taken by damped solves
+DAMPED_MAX_SOLVES = 200  # damped solves allowed for one change
+DAMPED_EASY_ITERATIONS = 4  # a damped solve this easy halves the damping
+DAMPED_SLOW_SHARE = 0.2  # damped motion slowed to this share of its fastest: the undamped equilibrium is tried
+DAMPED_TRIAL_EVERY = 3  # ... not more often than every this many damped solves
+DAMPED_TRIAL_ITERATIONS = 10  # Newton iterations allowed to such an undamped trial
 _AXIS_MIN_MM = 1e-9  # nodes this close to the axis have no radial direction (and are never in contact)
 
 
@@ -293,6 +301,90 @@ class ContinuationStats:
     iterations: int = 0
     steps: int = 0
     cutbacks: int = 0
+    damped: int = 0  # changes taken by damped solves
+
+
+@dataclass(eq=False)
+class ViscousDamping:
+    """Pseudo-viscous damping of every node's translation towards a reference state (an external force).
+
+    Force −c (x − x_ref) on each node's translation, tangent c·I (N/mm per node). Added to the
+    equilibrium, it makes each solve a proximal step, x = argmin E(x) + ½ c |x − x_ref|²: the tangent
+    stays positive definite where the filter has a soft or unstable mode (a frictionless filter sliding
+    sideways on the wall, a basket snapping through once the sheath lets it go), and a move the
+    undamped Newton method cannot make in one step is made in several. ``coefficient`` 0 switches it
+    off; with the reference updated after every converged solve, the damped solves converge to the
+    undamped equilibrium (:meth:`settle`).
+    """
+
+    n_nodes: int
+    coefficient: float = 0.0
+    reference: np.ndarray | None = None
+
+    def __call__(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, sparse.csr_matrix]:
+        n_dof = 6 * self.n_nodes
+        force = np.zeros((self.n_nodes, 6))
+        if self.coefficient == 0.0 or self.reference is None:
+            return force, sparse.csr_matrix((n_dof, n_dof))
+        force[:, :3] = -self.coefficient * (positions - self.reference)
+        dofs = (6 * np.arange(self.n_nodes)[:, None] + np.arange(3)[None, :]).ravel()
+        values = np.full(len(dofs), self.coefficient)
+        return force, sparse.csr_matrix((values, (dofs, dofs)), shape=(n_dof, n_dof))
+
+    def settle(
+        self,
+        solver: StaticSolver,
+        rearm: Callable[[np.ndarray], None],
+        coefficient: float,
+        *,
+        max_solves: int = DAMPED_MAX_SOLVES,
+    ) -> tuple[SolverResult | None, int, str]:
+        """Damped solves at the current parameter until the undamped equilibrium is reached.
+
+        Starting at ``coefficient`` (N/mm per node), each converged solve moves the reference to its
+        result; the coefficient halves after an easy solve (≤ ``DAMPED_EASY_ITERATIONS`` Newton
+        iterations) and quadruples after a failed one. Once the motion has slowed to
+        ``DAMPED_SLOW_SHARE`` of its fastest, an undamped solve of at most ``DAMPED_TRIAL_ITERATIONS``
+        iterations is tried (not more often than every ``DAMPED_TRIAL_EVERY`` solves); its result ends
+        the settling. ``rearm(positions)`` re-arms the contacts' predictors before each solve. Returns
+        (the undamped result or None, the Newton iterations spent, the last solver message); the
+        damping is off again on return.
+        """
+        iterations, message, fastest, since_trial = 0, "", 0.0, 0
+        settings = solver.settings
+        self.coefficient = float(coefficient)
+        self.reference = solver.positions.copy()
+        try:
+            for _ in range(max_solves):
+                rearm(solver.positions)
+                result = solver.load_control(n_steps=1, load_factor=solver.load_factor)
+                message = result.message
+                if not result.converged:
+                    self.coefficient *= 4.0
+                    continue
+                spent = int(result.path.iterations[-1])
+                iterations += spent
+                moved = float(np.linalg.norm(result.positions - self.reference, axis=1).max(initial=0.0))
+                self.reference = result.positions.copy()
+                fastest, since_trial = max(fastest, moved), since_trial + 1
+                if spent <= DAMPED_EASY_ITERATIONS:
+                    self.coefficient *= 0.5
+                if moved > DAMPED_SLOW_SHARE * fastest or since_trial < DAMPED_TRIAL_EVERY:
+                    continue
+                damped, since_trial = self.coefficient, 0
+                self.coefficient = 0.0
+                solver.settings = replace(settings, max_iterations=DAMPED_TRIAL_ITERATIONS)
+                rearm(solver.positions)
+                result = solver.load_control(n_steps=1, load_factor=solver.load_factor)
+                solver.settings = settings
+                message = result.message
+                if result.converged:
+                    return result, iterations + int(result.path.iterations[-1]), message
+                self.coefficient = damped
+            return None, iterations, message
+        finally:
+            self.coefficient = 0.0
+            solver.settings = settings
 
 
 def drive_parameter(
@@ -306,6 +398,8 @@ def drive_parameter(
     on_converged: Callable[[float, float, SolverResult], None] | None = None,
     stats: ContinuationStats | None = None,
     error: type[IvcError] = CrimpError,
+    damping: ViscousDamping | None = None,
+    damping_coefficient: float = 0.0,
 ) -> SolverResult:
     """Take a parameter of the external forces from ``current`` to ``target``: one equilibrium per change.
 
@@ -318,6 +412,13 @@ def drive_parameter(
     doubles again (never past ``target``). ``on_converged(previous, value, result)`` is called after
     every converged change; ``stats`` accumulates iterations, steps and cutbacks. Returns the result
     at ``target``.
+
+    With ``damping`` (a :class:`ViscousDamping` in the solver's model), a change that still fails after
+    ``DAMPED_AFTER_CUTBACKS`` halvings is taken by damped solves instead
+    (:meth:`ViscousDamping.settle`, from ``damping_coefficient`` N/mm per node): where the equilibrium
+    jumps (a snap-through, a filter sliding on the wall), halving the change does not help, but
+    letting the filter move there in several damped solves does. Only if that fails too does the
+    halving go on.
     """
     h = target - current
     failures = 0
@@ -325,6 +426,13 @@ def drive_parameter(
         trial = target if abs(target - current - h) <= 1e-12 * max(1.0, abs(target)) else current + h
         apply(trial, solver.positions)
         result = solver.load_control(n_steps=1, load_factor=solver.load_factor)
+        if not result.converged and damping is not None and failures == DAMPED_AFTER_CUTBACKS:
+            settled, spent, message = damping.settle(solver, lambda x, value=trial: apply(value, x),
+                                                      damping_coefficient)
+            if stats is not None:
+                stats.iterations += spent
+                stats.damped += 1
+            result = settled if settled is not None else replace(result, message=f"{result.message}; damped: {message}")
         if not result.converged:
             apply(current, None)
             failures += 1
@@ -369,6 +477,8 @@ class SheathedDevice:
     :attr:`CrimpResult.strain_history`); :meth:`crimp` and :meth:`release` take equal radius steps
     between the open radius and the sheath radius. Other external forces (wall contact) may be added
     to ``device.model`` at any time; supports must be set before :func:`sheathe` builds the solver.
+    With ``damping`` (in ``device.model``), sheath moves that halving cannot take are taken by damped
+    solves from ``damping_coefficient`` (N/mm per node; see :func:`drive_parameter`).
     """
 
     design: FilterDesign
@@ -382,6 +492,8 @@ class SheathedDevice:
     history: list[dict[str, Any]] = field(default_factory=list)
     stats: ContinuationStats = field(default_factory=ContinuationStats)
     max_penetration: float = 0.0
+    damping: ViscousDamping | None = None
+    damping_coefficient: float = 0.0
 
     @property
     def contact_nodes(self) -> np.ndarray:
@@ -428,6 +540,8 @@ class SheathedDevice:
             failure=failure,
             on_converged=converged,
             stats=self.stats,
+            damping=self.damping,
+            damping_coefficient=self.damping_coefficient,
         )
 
     def crimp(self, steps: int, on_step: Callable[[float, float, SolverResult], None] | None = None) -> SolverResult:

@@ -35,7 +35,12 @@ Procedure (:func:`place_filter`):
    wall. Penetration p = a − f (a the section's half size); force k·p along ∇f, tangent
    k (∇f ∇fᵀ − p ∇²f); k is the sheath's penalty (:func:`~ivccommon.placement.crimp.penalty_stiffness`),
    so p stays at micrometres. Newton steps that raise the residual tenfold are backtracked (a line
-   search: a soft wire that leaves a stiff contact overshoots).
+   search: a soft wire that leaves a stiff contact overshoots). Where the equilibrium jumps — the
+   last rails of a double basket leave the sheath and the whole basket slides across an eccentric
+   lumen, a step no halving can take — the change is taken by damped solves
+   (:class:`~ivccommon.placement.crimp.ViscousDamping`, from ``DAMPING_FACTOR`` × the penalty per
+   node) that settle to the undamped equilibrium; the same fallback serves the wall coupling and the
+   detach. ``damped_changes`` in the result counts them.
 5. **Vein wall** (``params.wall.deformable``; the hub still held): see :class:`_WallCoupling`. The
    wall is a linear elastic shell (:class:`~ivccommon.placement.wall.VesselWall`) on the wall
    triangles within ``WALL_MARGIN_MM`` of the contact points (cut edges clamped), loaded by the
@@ -97,6 +102,7 @@ from ivccommon.placement.crimp import (
     CrimpedFigures,
     CrimpError,
     SheathedDevice,
+    ViscousDamping,
     crimped_figures,
     drive_parameter,
     sheathe,
@@ -125,6 +131,7 @@ HOLDER_FACTOR = 10.0  # holder spring (N/mm) = this × the contact penalty; rota
 LINE_SEARCH_TRIGGER = 10.0  # Newton steps raising the residual tenfold are backtracked (wires leaving a contact)
 DETACH_CUTBACKS = 3  # a hold that cannot be relaxed further after this many halvings stays (warned)
 HOLDER_DECADES = 8.0  # the holder is relaxed over this many decades, then to zero
+DAMPING_FACTOR = 1e-5  # damped solves start at this × the contact penalty (N/mm per node)
 _CANDIDATES = 8  # nearest triangle centroids examined per contact node
 _NEAR_MM = 2.0  # exact distances within this of the wall (plus a triangle's circumradius)
 _COARSE_FACES = 512  # triangles of the subsample that gives the side of the wall farther away
@@ -990,6 +997,9 @@ def place_filter(
             f"crosses the wall by {crossing.max():.2f} mm; choose another apex or axis"
         )
     device.model.add_external(contact)
+    sheathed.damping = ViscousDamping(device.n_nodes)
+    sheathed.damping_coefficient = DAMPING_FACTOR * sheathed.stiffness
+    device.model.add_external(sheathed.damping)
     crimped_positions = crimped_state.positions.copy()
     report("transfer", 1.0, "crimped filter moved to the site")
     lap("transfer")
@@ -1037,7 +1047,8 @@ def place_filter(
 
     try:
         deployed = drive_parameter(solver, hold, 0.0, 1.0, max_cutbacks=DETACH_CUTBACKS, failure=detach_failure,
-                                   on_converged=detach_step, stats=sheathed.stats, error=PlacementError)
+                                   on_converged=detach_step, stats=sheathed.stats, error=PlacementError,
+                                   damping=sheathed.damping, damping_coefficient=sheathed.damping_coefficient)
     except PlacementError:
         deployed = _current(solver)
         warnings.append(
@@ -1152,8 +1163,10 @@ class _WallCoupling:
         return failure
 
     def _drive(self, apply: Callable[[float, np.ndarray | None], None], label: str) -> SolverResult:
-        return drive_parameter(self.sheathed.solver, apply, 0.0, 1.0, max_cutbacks=8, failure=self._failure(label),
-                               stats=self.sheathed.stats, error=PlacementError)
+        sheathed = self.sheathed
+        return drive_parameter(sheathed.solver, apply, 0.0, 1.0, max_cutbacks=8, failure=self._failure(label),
+                               stats=sheathed.stats, error=PlacementError, damping=sheathed.damping,
+                               damping_coefficient=sheathed.damping_coefficient)
 
     def start(self, deployed: SolverResult) -> SolverResult:
         """Couple the candidates and scale the wall's compliance in."""
@@ -1486,6 +1499,7 @@ def _outputs(
         penalty_stiffness_n_per_mm=round(sheathed.stiffness, 4),
         newton_iterations=int(stats.iterations),
         cutbacks=int(stats.cutbacks),
+        damped_changes=int(stats.damped),
         n_elements=device.n_elements,
         n_dofs=device.n_dofs,
         timings={},
