@@ -58,6 +58,12 @@ from ivccommon.placement.beam import (
 from ivccommon.placement.sections import FibreSection
 from ivccommon.progress import ProgressCallback
 
+# SuperLU on the tangent: a symmetric ordering of K + Kᵀ and diagonal pivots unless one is below this share of
+# its column's largest entry. With SuperLU's default (column ordering, partial pivoting) the contact penalties,
+# 10⁵ times the beams' diagonal, pulled the pivots off the diagonal: on the TrapEase-like filter in the phantom
+# (2,422 dofs) the fill grew from 76 k to 275 k entries, one factorisation 1.3–2.8 s instead of 0.02 s (loaded machine).
+DIAGONAL_PIVOT = 0.1
+
 DOF_NAMES = ("ux", "uy", "uz", "rx", "ry", "rz")
 _ROUNDOFF = 1e-12  # a correction below this × the model size is converged whatever the residual
 
@@ -490,7 +496,8 @@ class StaticSolver:
             kk = self._stiffness(e)
             k_free = kk[free]
             try:
-                lu = splu(k_free[:, free].tocsc())
+                lu = splu(k_free[:, free].tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=DIAGONAL_PIVOT,
+                          options={"SymmetricMode": True})
             except RuntimeError:
                 return None
             da = np.zeros(self.n_dof)
