@@ -79,7 +79,6 @@ from ivccommon.progress import ProgressCallback
 SHEATH_MARGIN_MM = 0.05  # the sheath starts (and ends) this far outside the free outer radius
 PRESTRAIN_LIMIT = 0.06  # docs/science.md §8: the prestrain from sheathing should stay below ~6 %
 DEFAULT_PENALTY_FACTOR = 100.0
-DAMPED_AFTER_CUTBACKS = 2  # a parameter change failing after this many halvings is taken by damped solves
 DAMPED_MAX_SOLVES = 200  # damped solves allowed for one change
 DAMPED_EASY_ITERATIONS = 4  # a damped solve this easy halves the damping
 DAMPED_SLOW_SHARE = 0.2  # damped motion slowed to this share of its fastest: the undamped equilibrium is tried
@@ -414,11 +413,12 @@ def drive_parameter(
     at ``target``.
 
     With ``damping`` (a :class:`ViscousDamping` in the solver's model), a change that still fails after
-    ``DAMPED_AFTER_CUTBACKS`` halvings is taken by damped solves instead
+    ``max_cutbacks`` halvings is taken by damped solves instead of raising
     (:meth:`ViscousDamping.settle`, from ``damping_coefficient`` N/mm per node): where the equilibrium
     jumps (a snap-through, a filter sliding on the wall), halving the change does not help, but
-    letting the filter move there in several damped solves does. Only if that fails too does the
-    halving go on.
+    letting the filter move there in several damped solves does. Only the last resort: where the
+    equilibrium is nearly neutral (a frictionless filter's tilt), damped solves may settle on another
+    equilibrium than the continuation would have reached.
     """
     h = target - current
     failures = 0
@@ -426,7 +426,7 @@ def drive_parameter(
         trial = target if abs(target - current - h) <= 1e-12 * max(1.0, abs(target)) else current + h
         apply(trial, solver.positions)
         result = solver.load_control(n_steps=1, load_factor=solver.load_factor)
-        if not result.converged and damping is not None and failures == DAMPED_AFTER_CUTBACKS:
+        if not result.converged and damping is not None and failures == max_cutbacks:
             settled, spent, message = damping.settle(solver, lambda x, value=trial: apply(value, x),
                                                       damping_coefficient)
             if stats is not None:
