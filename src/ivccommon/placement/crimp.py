@@ -413,9 +413,7 @@ def drive_parameter(
     at ``target``.
 
     With ``damping`` (a :class:`ViscousDamping` in the solver's model), a change that still fails after
-    ``max_cutbacks`` halvings in a row, or once the changes have shrunk to 2^-``max_cutbacks`` of the
-    whole (a continuation creeping towards a limit point, each tiny change converging), is taken by
-    damped solves instead
+    ``max_cutbacks`` halvings is taken by damped solves instead of raising
     (:meth:`ViscousDamping.settle`, from ``damping_coefficient`` N/mm per node): where the equilibrium
     jumps (a snap-through, a filter sliding on the wall), halving the change does not help, but
     letting the filter move there in several damped solves does. Only the last resort: where the
@@ -423,14 +421,12 @@ def drive_parameter(
     equilibrium than the continuation would have reached.
     """
     h = target - current
-    stalled = abs(h) * 0.5**max_cutbacks
     failures = 0
     while True:
         trial = target if abs(target - current - h) <= 1e-12 * max(1.0, abs(target)) else current + h
         apply(trial, solver.positions)
         result = solver.load_control(n_steps=1, load_factor=solver.load_factor)
-        if not result.converged and damping is not None and (failures == max_cutbacks
-                                                              or abs(h) <= stalled * (1 + 1e-9)):
+        if not result.converged and damping is not None and failures == max_cutbacks:
             settled, spent, message = damping.settle(solver, lambda x, value=trial: apply(value, x),
                                                       damping_coefficient)
             if stats is not None:
