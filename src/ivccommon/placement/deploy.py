@@ -39,8 +39,9 @@ Procedure (:func:`place_filter`):
    last rails of a double basket leave the sheath and the whole basket slides across an eccentric
    lumen, a step no halving can take — the change is taken by damped solves
    (:class:`~ivccommon.placement.crimp.ViscousDamping`, from ``DAMPING_FACTOR`` × the penalty per
-   node) that settle to the undamped equilibrium; the same fallback serves the wall coupling and the
-   detach. ``damped_changes`` in the result counts them.
+   node) that settle to the undamped equilibrium; the same fallback serves the wall coupling (not the
+   detach, whose failure is an expected outcome: the weakest hold that converged stays). ``damped_changes``
+   in the result counts them.
 5. **Vein wall** (``params.wall.deformable``; the hub still held): see :class:`_WallCoupling`. The
    wall is a linear elastic shell (:class:`~ivccommon.placement.wall.VesselWall`) on the wall
    triangles within ``WALL_MARGIN_MM`` of the contact points (cut edges clamped), loaded by the
@@ -1047,8 +1048,7 @@ def place_filter(
 
     try:
         deployed = drive_parameter(solver, hold, 0.0, 1.0, max_cutbacks=DETACH_CUTBACKS, failure=detach_failure,
-                                   on_converged=detach_step, stats=sheathed.stats, error=PlacementError,
-                                   damping=sheathed.damping, damping_coefficient=sheathed.damping_coefficient)
+                                   on_converged=detach_step, stats=sheathed.stats, error=PlacementError)
     except PlacementError:
         deployed = _current(solver)
         warnings.append(
