@@ -276,7 +276,7 @@ def test_damped_continuation_snaps_through_lees_frame_to_the_far_equilibrium():
 
     def driven(damping: bool) -> float:
         model, node = lee_frame()
-        load, damper = DownwardLoad(model.n_nodes, node), ViscousDamping(model.n_nodes)
+        load, damper = DownwardLoad(model.n_nodes, node), ViscousDamping(model.n_nodes, initial=0.01)
         model.add_external(load)
         model.add_external(damper)
         solver = StaticSolver(model, SolverSettings(max_iterations=12, max_cutbacks=0))
@@ -287,7 +287,7 @@ def test_damped_continuation_snaps_through_lees_frame_to_the_far_equilibrium():
         stats = ContinuationStats()
         result = drive_parameter(solver, apply, 0.0, target, max_cutbacks=2, stats=stats,
                                  failure=lambda trial, current, cutbacks, message: f"no equilibrium at {trial:.4g} N",
-                                 damping=damper if damping else None, damping_coefficient=0.01)
+                                 damping=damper if damping else None)
         assert stats.damped >= 1
         assert damper.coefficient == 0.0  # the damping is off again: the state is the undamped equilibrium
         return -float(result.displacements[node, 1])

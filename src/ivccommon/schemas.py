@@ -538,7 +538,7 @@ class PlacementResult(BaseModel):
     penalty_stiffness_n_per_mm: float
     newton_iterations: int
     cutbacks: int
-    damped_changes: int = Field(0, description="parameter changes (sheath, wall, hold) that halving could not take and "
+    damped_changes: int = Field(0, description="parameter changes (sheath, wall) that halving could not take and "
                                 "damped solves did, settling to the undamped equilibrium (a snap or a slide)")
     n_elements: int
     n_dofs: int

@@ -313,10 +313,11 @@ class ViscousDamping:
     sideways on the wall, a basket snapping through once the sheath lets it go), and a move the
     undamped Newton method cannot make in one step is made in several. ``coefficient`` 0 switches it
     off; with the reference updated after every converged solve, the damped solves converge to the
-    undamped equilibrium (:meth:`settle`).
+    undamped equilibrium (:meth:`settle`, which starts at ``initial`` N/mm per node).
     """
 
     n_nodes: int
+    initial: float
     coefficient: float = 0.0
     reference: np.ndarray | None = None
 
@@ -334,13 +335,12 @@ class ViscousDamping:
         self,
         solver: StaticSolver,
         rearm: Callable[[np.ndarray], None],
-        coefficient: float,
         *,
         max_solves: int = DAMPED_MAX_SOLVES,
     ) -> tuple[SolverResult | None, int, str]:
         """Damped solves at the current parameter until the undamped equilibrium is reached.
 
-        Starting at ``coefficient`` (N/mm per node), each converged solve moves the reference to its
+        Starting at ``initial`` (N/mm per node), each converged solve moves the reference to its
         result; the coefficient halves after an easy solve (≤ ``DAMPED_EASY_ITERATIONS`` Newton
         iterations) and quadruples after a failed one. Once the motion has slowed to
         ``DAMPED_SLOW_SHARE`` of its fastest, an undamped solve of at most ``DAMPED_TRIAL_ITERATIONS``
@@ -351,7 +351,7 @@ class ViscousDamping:
         """
         iterations, message, fastest, since_trial = 0, "", 0.0, 0
         settings = solver.settings
-        self.coefficient = float(coefficient)
+        self.coefficient = float(self.initial)
         self.reference = solver.positions.copy()
         try:
             for _ in range(max_solves):
@@ -398,7 +398,6 @@ def drive_parameter(
     stats: ContinuationStats | None = None,
     error: type[IvcError] = CrimpError,
     damping: ViscousDamping | None = None,
-    damping_coefficient: float = 0.0,
 ) -> SolverResult:
     """Take a parameter of the external forces from ``current`` to ``target``: one equilibrium per change.
 
@@ -414,7 +413,7 @@ def drive_parameter(
 
     With ``damping`` (a :class:`ViscousDamping` in the solver's model), a change that still fails after
     ``max_cutbacks`` halvings is taken by damped solves instead of raising
-    (:meth:`ViscousDamping.settle`, from ``damping_coefficient`` N/mm per node): where the equilibrium
+    (:meth:`ViscousDamping.settle`): where the equilibrium
     jumps (a snap-through, a filter sliding on the wall), halving the change does not help, but
     letting the filter move there in several damped solves does. Only the last resort: where the
     equilibrium is nearly neutral (a frictionless filter's tilt), damped solves may settle on another
@@ -427,8 +426,7 @@ def drive_parameter(
         apply(trial, solver.positions)
         result = solver.load_control(n_steps=1, load_factor=solver.load_factor)
         if not result.converged and damping is not None and failures == max_cutbacks:
-            settled, spent, message = damping.settle(solver, lambda x, value=trial: apply(value, x),
-                                                      damping_coefficient)
+            settled, spent, message = damping.settle(solver, lambda x, value=trial: apply(value, x))
             if stats is not None:
                 stats.iterations += spent
                 stats.damped += 1
@@ -478,7 +476,7 @@ class SheathedDevice:
     between the open radius and the sheath radius. Other external forces (wall contact) may be added
     to ``device.model`` at any time; supports must be set before :func:`sheathe` builds the solver.
     With ``damping`` (in ``device.model``), sheath moves that halving cannot take are taken by damped
-    solves from ``damping_coefficient`` (N/mm per node; see :func:`drive_parameter`).
+    solves (see :func:`drive_parameter`).
     """
 
     design: FilterDesign
@@ -493,7 +491,6 @@ class SheathedDevice:
     stats: ContinuationStats = field(default_factory=ContinuationStats)
     max_penetration: float = 0.0
     damping: ViscousDamping | None = None
-    damping_coefficient: float = 0.0
 
     @property
     def contact_nodes(self) -> np.ndarray:
@@ -541,7 +538,6 @@ class SheathedDevice:
             on_converged=converged,
             stats=self.stats,
             damping=self.damping,
-            damping_coefficient=self.damping_coefficient,
         )
 
     def crimp(self, steps: int, on_step: Callable[[float, float, SolverResult], None] | None = None) -> SolverResult:

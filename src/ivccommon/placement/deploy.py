@@ -998,8 +998,7 @@ def place_filter(
             f"crosses the wall by {crossing.max():.2f} mm; choose another apex or axis"
         )
     device.model.add_external(contact)
-    sheathed.damping = ViscousDamping(device.n_nodes)
-    sheathed.damping_coefficient = DAMPING_FACTOR * sheathed.stiffness
+    sheathed.damping = ViscousDamping(device.n_nodes, initial=DAMPING_FACTOR * sheathed.stiffness)
     device.model.add_external(sheathed.damping)
     crimped_positions = crimped_state.positions.copy()
     report("transfer", 1.0, "crimped filter moved to the site")
@@ -1165,8 +1164,7 @@ class _WallCoupling:
     def _drive(self, apply: Callable[[float, np.ndarray | None], None], label: str) -> SolverResult:
         sheathed = self.sheathed
         return drive_parameter(sheathed.solver, apply, 0.0, 1.0, max_cutbacks=8, failure=self._failure(label),
-                               stats=sheathed.stats, error=PlacementError, damping=sheathed.damping,
-                               damping_coefficient=sheathed.damping_coefficient)
+                               stats=sheathed.stats, error=PlacementError, damping=sheathed.damping)
 
     def start(self, deployed: SolverResult) -> SolverResult:
         """Couple the candidates and scale the wall's compliance in."""
