@@ -141,3 +141,30 @@ def test_cli_writes_the_mesh_directory(tube, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "ivccommon.cli", "mesh", str(tmp_path / "missing.vtp"), "--out",
                           str(tmp_path / "x")], capture_output=True, text=True)
     assert bad.returncode == 2 and "error" in bad.stderr
+
+
+def test_a_crash_in_the_meshing_child_is_a_meshing_error_and_its_errors_and_results_come_back():
+    """Gmsh aborts the process on some geometries; run in a child (as the mesher runs the core), a real abort
+    is a MeshingError naming the signal, and the child's own errors and results reach the caller unchanged."""
+    import os
+
+    from ivccommon.errors import MeshingError
+    from ivccommon.meshing.isolated import in_child_process
+
+    with pytest.raises(MeshingError, match="Gmsh crashed \\(killed by SIGABRT\\)"):
+        in_child_process("Gmsh", os.abort)
+    with pytest.raises(ValueError, match="layers"):  # pydantic's ValidationError, pickled back
+        in_child_process("Gmsh", MeshParams, layers="no such layers")
+    assert in_child_process("Gmsh", MeshParams, layers=3) == MeshParams(layers=3)
+
+
+def test_a_flat_tetrahedron_from_gmsh_is_refused_before_openfoam_sees_it():
+    """Gmsh can leave a tetrahedron between four boundary nodes with no volume (seen at a double basket's hub);
+    checkMesh would fail on it after minutes of conversion, so the core's check refuses it and says where."""
+    from ivccommon.errors import MeshingError
+    from ivccommon.meshing.core import _refuse_flat_tets
+
+    points = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0.5, 0.5, 1e-12]], float)
+    _refuse_flat_tets(points, np.array([[0, 1, 2, 3]]))  # a sound one passes
+    with pytest.raises(MeshingError, match=r"1 flat tetrahedra .* near \[0.38, 0.38, 0.0\] mm"):
+        _refuse_flat_tets(points, np.array([[0, 1, 2, 3], [0, 1, 4, 2]]))

@@ -31,6 +31,9 @@ FLUID = "fluid"
 FILTER = "filter"
 SIZE_GRADIENT = 0.3
 """Growth of the tetrahedra's size away from the filter, mm per mm."""
+FLAT_TET = 1e-10
+"""A tetrahedron whose volume is below this share of its longest edge cubed is flat: Gmsh can leave one
+between four boundary nodes (no inner node to move), and OpenFOAM then finds a zero or negative volume."""
 
 
 @dataclass(eq=False)
@@ -109,6 +112,7 @@ def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads
         tets = tet_nodes.astype(np.int64).reshape(-1, 4) - 1
         if len(tets) == 0:
             raise MeshingError("Gmsh made no tetrahedra in the core")
+        _refuse_flat_tets(all_points, tets)
         prisms = layers.prisms()
         wall_faces = layers.wall_faces
         patches: dict[str, list[np.ndarray]] = {"wall": [wall_faces]}
@@ -126,6 +130,18 @@ def mesh_core(layers: PrismLayers, params: MeshParams, *, out_dir: Path, threads
         gmsh.option.setNumber("Mesh.ScalingFactor", 1e-3)  # mm -> m, the one conversion for OpenFOAM
         gmsh.write(str(out_dir / "mesh_foam.msh"))
     return MixedMesh(all_points, prisms, tets, patches)
+
+
+def _refuse_flat_tets(points: np.ndarray, tets: np.ndarray) -> None:
+    """Raise MeshingError when a tetrahedron is flat (:data:`FLAT_TET`), saying how many and where."""
+    corners = points[tets]
+    edges = corners[:, [1, 2, 3, 2, 3, 3]] - corners[:, [0, 0, 0, 1, 1, 2]]
+    volume = np.einsum("ij,ij->i", np.cross(edges[:, 0], edges[:, 1]), edges[:, 2]) / 6
+    longest = np.linalg.norm(edges, axis=2).max(axis=1)
+    flat = np.flatnonzero(volume < FLAT_TET * longest ** 3)
+    if len(flat):
+        where = corners[flat[0]].mean(axis=0).round(2).tolist()
+        raise MeshingError(f"Gmsh left {len(flat)} flat tetrahedra (no volume between boundary nodes), near {where} mm")
 
 
 def _grade_from(surfaces: list[int], cell_mm: float, size_mm: float) -> None:

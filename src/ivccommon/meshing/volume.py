@@ -3,10 +3,12 @@
 Order: check the surface; remesh the wall to the global size; grow the prism layers
 (:mod:`.layers`), thinned under a deployed filter's wires; sweep the filter's wires at the wire
 cell and cut them at the layers (:mod:`.filter`); mesh the core less the filter with Gmsh
-(:mod:`.core`); write VTU with meshio; convert to an OpenFOAM polyMesh with ``gmshToFoam`` (the
-``wall`` and ``filter`` patches typed ``wall``, inlets and outlets ``patch``); run ``checkMesh`` and
-record its verdict in ``mesh.json``. Lengths are mm everywhere except in ``polyMesh``, which is in
-metres (OpenFOAM's SI units).
+(:mod:`.core`, in a child process, :mod:`.isolated`, so that a Gmsh abort is a refusal like any
+other; a refused wire surface is swept again, up to ``FILTER_ATTEMPTS`` times); write VTU with
+meshio; convert to an OpenFOAM polyMesh with ``gmshToFoam`` (the ``wall`` and ``filter`` patches
+typed ``wall``, inlets and outlets ``patch``); run ``checkMesh`` and record its verdict in
+``mesh.json``. Lengths are mm everywhere except in ``polyMesh``, which is in metres (OpenFOAM's SI
+units).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from ivccommon.meshing.filter import (
     wire_cell_mm,
     wires_to_keep,
 )
+from ivccommon.meshing.isolated import in_child_process
 from ivccommon.meshing.layers import MIN_THICKNESS_SHARE, grow_layers
 from ivccommon.openfoam import parse_checkmesh, run_tool, set_patch_types, write_minimal_system
 from ivccommon.progress import ProgressCallback
@@ -95,7 +98,7 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
                                   + gap)
     layers = grow_layers(surface, params, obstacles, gap_mm=gap)
     lap("layers")
-    hole, attempts = None, 1 if deployed is None else FILTER_ATTEMPTS
+    hole, attempts, refusals = None, 1 if deployed is None else FILTER_ATTEMPTS, []
     for attempt in range(attempts):
         if deployed is not None:
             report(0.25, f"sweeping the filter's wires at {cell:.3f} mm" + (f" (attempt {attempt + 1})"
@@ -107,11 +110,12 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
             lap("filter")
         report(0.3, "meshing the core with tetrahedra")
         try:
-            mixed = mesh_core(layers, params, out_dir=out_dir, threads=threads, hole=hole)
+            mixed = in_child_process("Gmsh", mesh_core, layers, params, out_dir=out_dir, threads=threads, hole=hole)
             break
-        except MeshingError:
+        except MeshingError as refusal:
+            refusals.append(f"attempt {attempt + 1}: {refusal}")
             if attempt == attempts - 1:
-                raise
+                raise MeshingError("; ".join(refusals) if attempts > 1 else str(refusal)) from refusal
     lap("core")
     report(0.7, "writing VTU")
     write_vtu(mixed, out_dir / "mesh.vtu")
@@ -127,7 +131,7 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
     coverage, area = layers.coverage()
     first = layers.first_layer_heights_mm()
     counts = check["counts"]
-    warnings = []
+    warnings = [f"Gmsh refused the filter's first wire surfaces ({'; '.join(refusals)})"] if refusals else []
     if not check["ok"]:
         warnings.append(f"checkMesh failed {check['failed_checks']} checks; see log.checkMesh")
     if coverage < 0.95:
