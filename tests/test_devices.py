@@ -418,3 +418,33 @@ def test_cli_export(tmp_path, capsys):
     with pytest.raises(InvalidInputError, match="segments"):
         run_filters(parser().parse_args(["filters", "export", "g2x-like", "--segments", "2",
                                          "--out", str(tmp_path / "x.stl")]))
+
+
+def test_the_hub_fillet_fills_the_strip_between_the_wires_and_the_hub_rim_and_stays_within_its_reach():
+    """TrapEase-like top hub: its six stems leave the hub's end face 0.125 mm from its rim, a strip of about
+    one CFD wire cell between two sharp edges, where a remeshed surface folded (and Gmsh then aborted). The fillet
+    (convex hull of the hub and the wires within reach) must cover that strip and keep every point within the
+    reach (plus a wire radius) of the hub."""
+    from ivccommon.devices.export import hub_fillet, refined_design
+
+    design = refined_design(catalog_design("trapease-like"), 0.1)
+    hub = next(p for p in design.rigid_parts if p.name == "top-hub")
+    centre, reach = np.asarray(hub.center_mm), 0.5
+    fillet = hub_fillet(hub, design, reach)
+    assert fillet.status().name == "NoError" and fillet.volume() > math.pi * hub.radius_mm ** 2 * hub.length_mm
+    mesh = fillet.to_mesh()
+    points = np.asarray(mesh.vert_properties)[:, :3] - centre
+    axial, radial = points[:, 2], np.hypot(points[:, 0], points[:, 1])
+    beyond = np.hypot(np.maximum(np.abs(axial) - hub.length_mm / 2, 0), np.maximum(radial - hub.radius_mm, 0))
+    wire = max(m.section.size_mm for m in design.members) / 2
+    assert beyond.max() <= reach + wire + 1e-6
+
+    stem = design.points(next(m for m in design.members if m.name == "top-stem1").nodes) - centre
+    exit_radius = np.hypot(*stem[0, :2])
+    assert hub.radius_mm - (exit_radius + wire) < 0.15  # the narrow strip
+    azimuth = stem[0, :2] / exit_radius
+    strip = np.array([*((exit_radius + wire + hub.radius_mm) / 2 * azimuth), hub.length_mm / 2 + 0.02])
+    assert np.linalg.norm(stem - strip, axis=1).min() > wire  # outside the wire and (above the face) the hub ...
+    corners = points[np.asarray(mesh.tri_verts)]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    assert (np.einsum("ij,ij->i", strip - corners[:, 0], normals) < 0).all()  # ... and inside the fillet

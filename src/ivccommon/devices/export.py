@@ -192,18 +192,46 @@ def rigid_piece(part: RigidPart, *, segments: int = DEFAULT_SEGMENTS):
     return cylinder.transform(matrix)
 
 
+def hub_fillet(part: RigidPart, design: FilterDesign, reach_mm: float, *, segments: int = DEFAULT_SEGMENTS):
+    """The convex hull (manifold3d) of the rigid part's cylinder and of the wires within ``reach_mm`` of it.
+
+    Wires leave a hub through its end face and bend outwards a fraction of a millimetre beyond it, nearly
+    parallel to the face: the crevice between wire and face is narrower than a CFD cell, and a remeshed
+    surface folds there. The hull fills it (a fillet) and moves the surface by less than ``reach_mm``.
+    Sampled at the design's nodes: refine the design first (:func:`refined_design`) for a smooth hull.
+    """
+    from manifold3d import Manifold
+
+    axis, centre = part.unit_axis, np.asarray(part.center_mm, float)
+    cylinder = rigid_piece(part, segments=segments)
+    points = [np.asarray(cylinder.to_mesh().vert_properties, float)[:, :3]]
+    sphere = np.asarray(Manifold.sphere(1.0, 12).to_mesh().vert_properties, float)[:, :3]
+    for member in design.members:
+        along = design.points(member.nodes) - centre
+        axial = along @ axis
+        radial = np.linalg.norm(along - np.outer(axial, axis), axis=1)
+        outside = np.hypot(np.maximum(np.abs(axial) - part.length_mm / 2, 0), np.maximum(radial - part.radius_mm, 0))
+        near = along[outside <= reach_mm] + centre
+        if len(near):
+            points.append((near[:, None, :] + member.section.size_mm / 2 * sphere[None]).reshape(-1, 3))
+    return Manifold.hull_points(np.concatenate(points))
+
+
 def design_surface(design: FilterDesign, *, segments: int = DEFAULT_SEGMENTS,
-                   simplify_mm: float | None = SIMPLIFY_MM) -> SurfaceMesh:
+                   simplify_mm: float | None = SIMPLIFY_MM, hub_fillet_mm: float | None = None) -> SurfaceMesh:
     """The design as one watertight triangle surface (mm), one patch per member or rigid-part kind.
 
     ``simplify_mm`` lets edges collapse where the surface moves by less than that (slivers of the union,
     and rings along straight runs); None keeps every ring, for a surface of a chosen resolution.
+    ``hub_fillet_mm`` fills the crevices where the wires leave each rigid part (:func:`hub_fillet`).
     """
     from manifold3d import Manifold, OpType
 
     if not 3 <= segments <= 64:
         raise InvalidInputError(f"segments around a wire must be 3–64, got {segments}")
     pieces = [rigid_piece(part, segments=segments) for part in design.rigid_parts]
+    if hub_fillet_mm:
+        pieces.extend(hub_fillet(part, design, hub_fillet_mm, segments=segments) for part in design.rigid_parts)
     self_touching = {a for a, b in contact_pairs(design) if a == b}
     shared = Counter(node for member in design.members for node in set(member.nodes))
     junctions = {node for node, count in shared.items() if count > 1}

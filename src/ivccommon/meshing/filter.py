@@ -49,6 +49,9 @@ RETRY_SHRINK = 0.06
 """Each new attempt at the wire surface evens it out at this share less of the wire cell."""
 MIN_PIECE_DIAMETERS = 4
 """A piece of wire left by the cut shorter than this many wire diameters is dropped."""
+HUB_FILLET_CELLS = 6
+"""The crevices where wires leave a hub are filled out to this many wire cells from it
+(:func:`~ivccommon.devices.export.hub_fillet`)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,7 +221,7 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     trimmed = design.model_copy(update={"members": members, "rigid_parts": parts})
     largest = max(m.section.size_mm for m in design.members)
     sides = min(64, max(8, math.ceil(math.pi * largest / cell_mm)))
-    swept = design_surface(trimmed, segments=sides, simplify_mm=None)
+    swept = design_surface(trimmed, segments=sides, simplify_mm=None, hub_fillet_mm=HUB_FILLET_CELLS * cell_mm)
     even = _evened(swept, cell_mm * (1 - RETRY_SHRINK * attempt))
     surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
     nodes = np.array(list(design.nodes.values()))  # device frame: z along the axis from the apex
