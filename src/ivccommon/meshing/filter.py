@@ -46,12 +46,12 @@ DEPLOYED_JSON = "filter_deployed.json"
 CROSSING_SHARE = 0.5
 """Two wires whose centrelines come nearer than this share of the distance their sections need cross."""
 RETRY_SHRINK = 0.06
-"""Each new attempt at the wire surface evens it out at this share less of the wire cell."""
+"""Each filleted attempt after the first evens the wire surface out at this share less of the wire cell."""
 MIN_PIECE_DIAMETERS = 4
 """A piece of wire left by the cut shorter than this many wire diameters is dropped."""
 HUB_FILLET_CELLS = 6
-"""The crevices where wires leave a hub are filled out to this many wire cells from it
-(:func:`~ivccommon.devices.export.hub_fillet`)."""
+"""From the second attempt on, the crevices where wires leave a hub are filled out to this many wire cells
+from it (:func:`~ivccommon.devices.export.hub_fillet`)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,8 +196,10 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
                 cell_mm: float, attempt: int = 0) -> FilterHole:
     """Sweep the deployed wires at ``cell_mm``, cut where their surface comes within ``gap_mm`` of the
     layers' top (``room``, see :func:`room_above_layers`), even the surface out, move it to the vessel.
-    A later ``attempt`` evens it out at a smaller size (MeshLab's result where wires touch differs, and
-    Gmsh may refuse one of them for intersecting facets).
+    A later ``attempt`` fills the crevices at the hubs (:data:`HUB_FILLET_CELLS`), and the ones after that even
+    the surface out at a smaller size (MeshLab's result where wires touch differs, and Gmsh may refuse one of them for intersecting
+    facets). The first attempt has no fillet: on the G2X-like in the phantom, Gmsh's HXT refused every filleted
+    surface and meshed the plain one; on the TrapEase-like it aborted on the plain one and meshed the filleted.
     Check the filter first with :func:`wires_to_keep`."""
     design, rotation, origin = _device_design(deployed, cell_mm)
     members, cut, total, kept = [], [], 0.0, 0.0
@@ -221,8 +223,9 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     trimmed = design.model_copy(update={"members": members, "rigid_parts": parts})
     largest = max(m.section.size_mm for m in design.members)
     sides = min(64, max(8, math.ceil(math.pi * largest / cell_mm)))
-    swept = design_surface(trimmed, segments=sides, simplify_mm=None, hub_fillet_mm=HUB_FILLET_CELLS * cell_mm)
-    even = _evened(swept, cell_mm * (1 - RETRY_SHRINK * attempt))
+    fillet = HUB_FILLET_CELLS * cell_mm if attempt else None
+    swept = design_surface(trimmed, segments=sides, simplify_mm=None, hub_fillet_mm=fillet)
+    even = _evened(swept, cell_mm * (1 - RETRY_SHRINK * max(attempt - 1, 0)))
     surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
     nodes = np.array(list(design.nodes.values()))  # device frame: z along the axis from the apex
     return FilterHole(surface, cell_mm, float(total), float(kept), tuple(cut), float(np.ptp(nodes[:, 2])),
