@@ -149,7 +149,8 @@ def test_place_a_filter_from_the_command_line(tmp_path, capsys):
 
 def test_a_plan_from_the_command_line(tmp_path, capsys):
     """The whole chain in one command on the phantom: one design placed where it fits and where it does not (too
-    low: its legs would reach the iliac confluence), a few solver iterations, a few clots; ranked and reported."""
+    low: its legs would reach the iliac confluence), a coarser mesh, the fewest solver iterations, a few clots;
+    ranked and reported."""
     from ivccommon.imaging.io import write_volume
     from ivccommon.imaging.phantom import make_phantom
 
@@ -160,7 +161,8 @@ def test_a_plan_from_the_command_line(tmp_path, capsys):
     assert main(["plan", str(image), "--seed", seed, "--filters", "g2x-like,no-such-design", "--out", str(out)]) == 2
     assert "no-such-design" in capsys.readouterr().err and not out.exists()  # refused before the long work
     assert main(["plan", str(image), "--seed", seed, "--filters", "g2x-like", "--positions", "2,60", "--out", str(out),
-                 "--rigid-wall", "--max-iterations", "10", "--releases", "5", "--clot-diameters-mm", "5"]) == 0
+                 "--rigid-wall", "--size-mm", "1.5", "--max-iterations", "10", "--releases", "5",
+                 "--clot-diameters-mm", "5"]) == 0
     ranking = json.loads((out / "plan.json").read_text())["ranking"]
     assert [(r["position"], r["rank"]) for r in ranking] == [("2 mm below the renal veins", 1),
                                                              ("60 mm below the renal veins", None)]

@@ -241,14 +241,17 @@ def test_a_cancelled_job_is_not_run(service, phantom_series):
     assert worker.poll() is None
 
 
-def test_a_plan_places_meshes_solves_and_ranks_two_designs_through_the_service(service, database_url,
+def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_service(service, database_url,
                                                                                  phantom_series, tmp_path):
-    """POST /v1/plans on a finished segmentation: each design runs as its own placement job (place → mesh → cfd
-    → capture) in the worker processes, and the last to finish queues the plan's report.
+    """POST /v1/plans on a finished segmentation: each candidate runs as its own placement job (place → mesh → cfd
+    → capture) in the worker processes, a candidate that fails does not hold the plan up, and the last to finish
+    queues the plan's report.
 
-    Once, on SQLite (the database is not what this tests), on a rigid wall and with a few solver iterations:
-    a whole plan takes tens of minutes on the CI machine. The elastic wall is tested in tests/test_placement.py,
-    the flow in tests/test_cfd.py, the capture in tests/test_capture.py.
+    Once, on SQLite (the database is not what this tests), on a rigid wall, with the fewest solver iterations and
+    one candidate that fits (the VenaTech-like 2 mm below the renal veins) beside one refused by the placement's
+    checks (60 mm: its legs would reach the iliac confluence): a candidate costs about ten minutes of the CI
+    machine. Two candidates that both run are the 3 × 2 plan of benchmarks/plan.py; the elastic wall is tested in
+    tests/test_placement.py, the flow in tests/test_cfd.py, the capture in tests/test_capture.py.
     """
     if database_url:
         pytest.skip("the plan is run once, on SQLite")
@@ -257,27 +260,32 @@ def test_a_plan_places_meshes_solves_and_ranks_two_designs_through_the_service(s
     study = upload(client, slices)
     segmented = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
     assert segmented["state"] == "succeeded", (segmented, worker_log.read_text()[-3000:])
-    body = {"segmentation_job_id": segmented["id"], "filters": ["g2x-like", "venatech-like"],
-            "positions_below_renal_mm": [2.0], "placement": {"wall": {"deformable": False}},
-            "cfd": {"max_iterations": 20}, "capture": {"releases": 20, "clot_diameters_mm": [5.0]}}
-    assert client.post("/v1/plans", json={**body, "filters": ["g2x-like", "nonexistent"]},
+    body = {"segmentation_job_id": segmented["id"], "filters": ["venatech-like"],
+            "positions_below_renal_mm": [2.0, 60.0], "placement": {"wall": {"deformable": False}},
+            "cfd": {"max_iterations": 10}, "capture": {"releases": 20, "clot_diameters_mm": [5.0]}}
+    assert client.post("/v1/plans", json={**body, "filters": ["venatech-like", "nonexistent"]},
                        headers=auth()).status_code == 404
     response = client.post("/v1/plans", json=body, headers=auth())
     assert response.status_code == 202, response.text
     plan_id = response.json()["id"]
-    assert [c["filter"] for c in response.json()["candidates"]] == ["g2x-like", "venatech-like"]
+    assert [(c["filter"], c["position"]) for c in response.json()["candidates"]] == [
+        ("venatech-like", "2 mm below the renal veins"), ("venatech-like", "60 mm below the renal veins")]
     plan = wait_for(client, plan_id, worker, timeout_s=1500)
     assert plan["state"] == "succeeded", (plan["error"], worker_log.read_text()[-3000:])
     shown = client.get(f"/v1/plans/{plan_id}", headers=auth()).json()
-    assert {c["state"] for c in shown["candidates"]} == {"succeeded"}, shown["candidates"]
+    assert [c["state"] for c in shown["candidates"]] == ["succeeded", "failed"], shown["candidates"]
     reports = {a["filename"]: a for a in plan["artifacts"]}
+    assert {"plan.json", "plan.html", "plan.pdf"} <= set(reports)
     ranking = client.get(reports["plan.json"]["url"], headers=auth()).json()["ranking"]
-    assert sorted(r["rank"] for r in ranking) == [1, 2] and {r["filter"] for r in ranking} == set(body["filters"])
+    assert [(r["position"], r["rank"]) for r in ranking] == [("2 mm below the renal veins", 1),
+                                                             ("60 mm below the renal veins", None)]
+    assert ranking[1]["reasons"][0].startswith("failed: place:")
     for row in ranking:
         assert {"filter", "position", "score", "capture_efficiency", "pressure_drop_pa", "tilt_deg",
-                "reasons"} <= set(row) and 0 <= row["score"] <= 1
+                "reasons"} <= set(row)
+    assert 0 <= ranking[0]["score"] <= 1
     page = client.get(reports["plan.html"]["url"], headers=auth()).text
-    assert "g2x-like" in page and "venatech-like" in page and page.count("<img") >= 6
+    assert "venatech-like" in page and "60 mm below the renal veins" in page and page.count("<img") >= 4
     assert client.get(f"/v1/plans/{plan_id}", headers=auth("beta")).status_code == 404
 
     job = client.get(f"/v1/jobs/{shown['candidates'][0]['job_id']}", headers=auth()).json()
@@ -288,20 +296,20 @@ def test_a_plan_places_meshes_solves_and_ranks_two_designs_through_the_service(s
             "wall_shear_filter.vtp", "cfd-log.simpleFoam", "slices.png", "capture.json", "capture.png",
             "trajectories.vtp"} <= set(artifacts)
     flow = client.get(artifacts["metrics.json"]["url"], headers=auth()).json()
-    assert flow["iterations"] == 20 and not flow["converged"] and flow["flux_balance_error"] < 0.5
+    assert flow["iterations"] == 10 and not flow["converged"] and flow["flux_balance_error"] < 0.5
     assert set(flow["wss_pa"]) == {"vessel", "filter"}
     capture = client.get(artifacts["capture.json"]["url"], headers=auth()).json()
-    assert capture["filter"] == "g2x-like" and capture["results"][0]["released"] == 20
+    assert capture["filter"] == "venatech-like" and capture["results"][0]["released"] == 20
     mesh = client.get(artifacts["mesh.json"]["url"], headers=auth()).json()
-    assert mesh["checkmesh_ok"] and mesh["patches"]["filter"] > 0 and mesh["filter"] == "g2x-like"
+    assert mesh["checkmesh_ok"] and mesh["patches"]["filter"] > 0 and mesh["filter"] == "venatech-like"
     archive = tmp_path / "polyMesh.zip"
     archive.write_bytes(client.get(artifacts["polyMesh.zip"]["url"], headers=auth()).content)
     with zipfile.ZipFile(archive) as files:
         assert {"polyMesh/boundary", "polyMesh/faces", "polyMesh/owner", "polyMesh/points"} <= set(files.namelist())
     result = client.get(artifacts["placement.json"]["url"], headers=auth()).json()
     assert result["max_wall_penetration_mm"] <= 0.05 and result["tilt_deg"] < 15.0
-    legs = [m for m in result["members"] if m["kind"] == "leg"]
-    assert len(legs) == 6 and all(m["in_contact"] for m in legs)
+    rails = [m for m in result["members"] if m["kind"] == "rail"]  # the VenaTech-like holds by its side rails
+    assert len(rails) == 6 and all(m["in_contact"] for m in rails)
     (tmp_path / "vessel.vtp").write_bytes(client.get(artifacts["vessel_deformed.vtp"]["url"], headers=auth()).content)
     assert read_surface(tmp_path / "vessel.vtp").patch_names[0] == "wall"
     assert client.get(artifacts["placement.json"]["url"], headers=auth("beta")).status_code == 404
