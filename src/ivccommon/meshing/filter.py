@@ -197,9 +197,10 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     """Sweep the deployed wires at ``cell_mm``, cut where their surface comes within ``gap_mm`` of the
     layers' top (``room``, see :func:`room_above_layers`), even the surface out, move it to the vessel.
     A later ``attempt`` fills the crevices at the hubs (:data:`HUB_FILLET_CELLS`), and the ones after that even
-    the surface out at a smaller size (MeshLab's result where wires touch differs, and Gmsh may refuse one of them for intersecting
-    facets). The first attempt has no fillet: on the G2X-like in the phantom, Gmsh's HXT refused every filleted
-    surface and meshed the plain one; on the TrapEase-like it aborted on the plain one and meshed the filleted.
+    the surface out at a smaller size (MeshLab's result where wires touch differs, and Gmsh may refuse one of
+    them for intersecting facets). The first attempt has no fillet: on the G2X-like in the phantom, Gmsh's HXT
+    refused every filleted surface and meshed the plain one; on the TrapEase-like it aborted on the plain one
+    and meshed the filleted one.
     Check the filter first with :func:`wires_to_keep`."""
     design, rotation, origin = _device_design(deployed, cell_mm)
     members, cut, total, kept = [], [], 0.0, 0.0
