@@ -148,9 +148,13 @@ def test_place_a_filter_from_the_command_line(tmp_path, capsys):
 
 
 def test_a_plan_from_the_command_line(tmp_path, capsys):
-    """The whole chain in one command on the phantom: one design placed where it fits and where it does not (too
-    low: its legs would reach the iliac confluence), a coarser mesh, the fewest solver iterations, a few clots;
-    ranked and reported."""
+    """``ivc plan`` on the phantom: unknown designs refused before the long work; segmentation, surface and
+    centerline, then every candidate tried in turn, a refused one reported with its reason, and the report.
+
+    Every candidate here is refused by the placement's checks (too low: the legs would reach the iliac
+    confluence), so the test costs seconds. A candidate that runs the whole chain costs four minutes of the CI
+    machine, which the 20-minute CI cannot give twice: the service's plan test runs one (the same stages, through
+    the worker), and ``make demo`` runs ``ivc plan``'s whole chain on two designs."""
     from ivccommon.imaging.io import write_volume
     from ivccommon.imaging.phantom import make_phantom
 
@@ -160,14 +164,15 @@ def test_a_plan_from_the_command_line(tmp_path, capsys):
     out = tmp_path / "plan"
     assert main(["plan", str(image), "--seed", seed, "--filters", "g2x-like,no-such-design", "--out", str(out)]) == 2
     assert "no-such-design" in capsys.readouterr().err and not out.exists()  # refused before the long work
-    assert main(["plan", str(image), "--seed", seed, "--filters", "g2x-like", "--positions", "2,60", "--out", str(out),
-                 "--rigid-wall", "--size-mm", "1.5", "--max-iterations", "10", "--releases", "5",
-                 "--clot-diameters-mm", "5"]) == 0
+    assert main(["plan", str(image), "--seed", seed, "--filters", "g2x-like,venatech-like", "--positions", "60,70",
+                 "--out", str(out), "--rigid-wall", "--max-iterations", "10"]) == 0
+    assert "0 of 4 candidates ran; best: none" in capsys.readouterr().err
     ranking = json.loads((out / "plan.json").read_text())["ranking"]
-    assert [(r["position"], r["rank"]) for r in ranking] == [("2 mm below the renal veins", 1),
-                                                             ("60 mm below the renal veins", None)]
-    assert ranking[1]["reasons"][0].startswith("failed: place:")
-    for name in ("placement/placement.json", "mesh/mesh.json", "flow/metrics.json", "capture/capture.json"):
-        assert (out / "g2x-like-2mm" / name).is_file(), name
+    assert [(r["filter"], r["position"], r["rank"]) for r in ranking] == [
+        (name, f"{mm} mm below the renal veins", None) for name in ("g2x-like", "venatech-like") for mm in (60, 70)]
+    assert all(r["reasons"][0].startswith("failed: place: the vessel is narrower than the 3 mm sheath")
+               for r in ranking)
+    assert not (out / "g2x-like-60mm" / "mesh").exists()
     page = (out / "plan.html").read_text()
-    assert page.count("<img") >= 4 and "60 mm below the renal veins" in page
+    assert "70 mm below the renal veins" in page and "venatech-like" in page
+    assert (out / "plan.pdf").read_bytes().startswith(b"%PDF")

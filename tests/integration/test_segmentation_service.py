@@ -248,7 +248,7 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
     queues the plan's report.
 
     Once, on SQLite (the database is not what this tests), on a rigid wall, with the fewest solver iterations and
-    one candidate that fits (the VenaTech-like 2 mm below the renal veins) beside one refused by the placement's
+    one candidate that fits (the G2X-like 2 mm below the renal veins) beside one refused by the placement's
     checks (60 mm: its legs would reach the iliac confluence): a candidate costs about ten minutes of the CI
     machine. Two candidates that both run are the 3 × 2 plan of benchmarks/plan.py; the elastic wall is tested in
     tests/test_placement.py, the flow in tests/test_cfd.py, the capture in tests/test_capture.py.
@@ -260,16 +260,16 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
     study = upload(client, slices)
     segmented = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
     assert segmented["state"] == "succeeded", (segmented, worker_log.read_text()[-3000:])
-    body = {"segmentation_job_id": segmented["id"], "filters": ["venatech-like"],
+    body = {"segmentation_job_id": segmented["id"], "filters": ["g2x-like"],
             "positions_below_renal_mm": [2.0, 60.0], "placement": {"wall": {"deformable": False}},
             "cfd": {"max_iterations": 10}, "capture": {"releases": 20, "clot_diameters_mm": [5.0]}}
-    assert client.post("/v1/plans", json={**body, "filters": ["venatech-like", "nonexistent"]},
+    assert client.post("/v1/plans", json={**body, "filters": ["g2x-like", "nonexistent"]},
                        headers=auth()).status_code == 404
     response = client.post("/v1/plans", json=body, headers=auth())
     assert response.status_code == 202, response.text
     plan_id = response.json()["id"]
     assert [(c["filter"], c["position"]) for c in response.json()["candidates"]] == [
-        ("venatech-like", "2 mm below the renal veins"), ("venatech-like", "60 mm below the renal veins")]
+        ("g2x-like", "2 mm below the renal veins"), ("g2x-like", "60 mm below the renal veins")]
     plan = wait_for(client, plan_id, worker, timeout_s=1500)
     assert plan["state"] == "succeeded", (plan["error"], worker_log.read_text()[-3000:])
     shown = client.get(f"/v1/plans/{plan_id}", headers=auth()).json()
@@ -285,7 +285,7 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
                 "reasons"} <= set(row)
     assert 0 <= ranking[0]["score"] <= 1
     page = client.get(reports["plan.html"]["url"], headers=auth()).text
-    assert "venatech-like" in page and "60 mm below the renal veins" in page and page.count("<img") >= 4
+    assert "g2x-like" in page and "60 mm below the renal veins" in page and page.count("<img") >= 4
     assert client.get(f"/v1/plans/{plan_id}", headers=auth("beta")).status_code == 404
 
     job = client.get(f"/v1/jobs/{shown['candidates'][0]['job_id']}", headers=auth()).json()
@@ -299,17 +299,17 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
     assert flow["iterations"] == 10 and not flow["converged"] and flow["flux_balance_error"] < 0.5
     assert set(flow["wss_pa"]) == {"vessel", "filter"}
     capture = client.get(artifacts["capture.json"]["url"], headers=auth()).json()
-    assert capture["filter"] == "venatech-like" and capture["results"][0]["released"] == 20
+    assert capture["filter"] == "g2x-like" and capture["results"][0]["released"] == 20
     mesh = client.get(artifacts["mesh.json"]["url"], headers=auth()).json()
-    assert mesh["checkmesh_ok"] and mesh["patches"]["filter"] > 0 and mesh["filter"] == "venatech-like"
+    assert mesh["checkmesh_ok"] and mesh["patches"]["filter"] > 0 and mesh["filter"] == "g2x-like"
     archive = tmp_path / "polyMesh.zip"
     archive.write_bytes(client.get(artifacts["polyMesh.zip"]["url"], headers=auth()).content)
     with zipfile.ZipFile(archive) as files:
         assert {"polyMesh/boundary", "polyMesh/faces", "polyMesh/owner", "polyMesh/points"} <= set(files.namelist())
     result = client.get(artifacts["placement.json"]["url"], headers=auth()).json()
     assert result["max_wall_penetration_mm"] <= 0.05 and result["tilt_deg"] < 15.0
-    rails = [m for m in result["members"] if m["kind"] == "rail"]  # the VenaTech-like holds by its side rails
-    assert len(rails) == 6 and all(m["in_contact"] for m in rails)
+    legs = [m for m in result["members"] if m["kind"] == "leg"]
+    assert len(legs) == 6 and all(m["in_contact"] for m in legs)
     (tmp_path / "vessel.vtp").write_bytes(client.get(artifacts["vessel_deformed.vtp"]["url"], headers=auth()).content)
     assert read_surface(tmp_path / "vessel.vtp").patch_names[0] == "wall"
     assert client.get(artifacts["placement.json"]["url"], headers=auth("beta")).status_code == 404
