@@ -32,7 +32,7 @@ demo: install
 	$(BIN)/ivc demo --out $(DEMO_OUT)
 
 test: install services
-	$(BIN)/pytest -q -n 2 --dist loadfile  # one process per core; a file's tests stay in one process
+	$(BIN)/pytest -q -n 2 --dist loadfile --no-loadscope-reorder  # a process per core, a file in one; longest first
 
 serve: install services
 	@bash scripts/serve.sh $(PORT) $(WORKERS)
