@@ -195,9 +195,9 @@ def rigid_piece(part: RigidPart, *, segments: int = DEFAULT_SEGMENTS):
 def hub_fillet(part: RigidPart, design: FilterDesign, reach_mm: float, *, segments: int = DEFAULT_SEGMENTS):
     """The convex hull (manifold3d) of the rigid part's cylinder and of the wires within ``reach_mm`` of it.
 
-    Wires leave a hub through its end face and bend outwards a fraction of a millimetre beyond it, nearly
-    parallel to the face: the crevice between wire and face is narrower than a CFD cell, and a remeshed
-    surface folds there. The hull fills it (a fillet) and moves the surface by less than ``reach_mm``.
+    Wires leave a hub through its end face close to its rim (0.125 mm on the TrapEase-like): the strip of
+    face between wire and rim is about one CFD wire cell wide between two sharp edges, and a remeshed surface
+    folds there. The hull covers it (a fillet) and moves the surface by less than ``reach_mm``.
     Sampled at the design's nodes: refine the design first (:func:`refined_design`) for a smooth hull.
     """
     from manifold3d import Manifold
@@ -223,7 +223,7 @@ def design_surface(design: FilterDesign, *, segments: int = DEFAULT_SEGMENTS,
 
     ``simplify_mm`` lets edges collapse where the surface moves by less than that (slivers of the union,
     and rings along straight runs); None keeps every ring, for a surface of a chosen resolution.
-    ``hub_fillet_mm`` fills the crevices where the wires leave each rigid part (:func:`hub_fillet`).
+    ``hub_fillet_mm`` fills the strips where the wires leave each rigid part (:func:`hub_fillet`).
     """
     from manifold3d import Manifold, OpType
 

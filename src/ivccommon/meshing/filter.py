@@ -50,7 +50,7 @@ RETRY_SHRINK = 0.06
 MIN_PIECE_DIAMETERS = 4
 """A piece of wire left by the cut shorter than this many wire diameters is dropped."""
 HUB_FILLET_CELLS = 6
-"""From the second attempt on, the crevices where wires leave a hub are filled out to this many wire cells
+"""From the second attempt on, the strips where wires leave a hub are filled out to this many wire cells
 from it (:func:`~ivccommon.devices.export.hub_fillet`)."""
 
 
@@ -196,7 +196,7 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
                 cell_mm: float, attempt: int = 0) -> FilterHole:
     """Sweep the deployed wires at ``cell_mm``, cut where their surface comes within ``gap_mm`` of the
     layers' top (``room``, see :func:`room_above_layers`), even the surface out, move it to the vessel.
-    A later ``attempt`` fills the crevices at the hubs (:data:`HUB_FILLET_CELLS`), and the ones after that even
+    A later ``attempt`` fills the strips at the hubs (:data:`HUB_FILLET_CELLS`), and the ones after that even
     the surface out at a smaller size (MeshLab's result where wires touch differs, and Gmsh may refuse one of
     them for intersecting facets). The first attempt has no fillet: on the G2X-like in the phantom, Gmsh's HXT
     refused every filleted surface and meshed the plain one; on the TrapEase-like it aborted on the plain one
