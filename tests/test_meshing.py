@@ -17,6 +17,7 @@ from ivccommon.schemas import MeshParams
 from ivccommon.surface.extraction import signed_volume_mm3
 from ivccommon.surface.mesh import SurfaceMesh, write_surface
 from ivccommon.surface.primitives import capped_tube
+from ivccommon.surface.quality import surface_quality
 
 RADIUS_MM = 10.0
 
@@ -107,6 +108,23 @@ def test_patches_keep_their_names_and_openfoam_types(tube_mesh, tube):
     assert report.patches["wall"] == wall_faces
     rim = int((tube.face_patch == 1).sum())  # a fan cap has one rim edge per triangle
     assert report.patches["inlet"] > 10 * rim  # the layers' side quads plus the core's disc
+
+
+def test_a_folded_wall_is_relaxed_before_the_layers_grow(tube, tmp_path):
+    """One wall vertex slid 1.2 mm along the tube, past its neighbour, folds its triangles over (179°). The
+    layers could not grow there ("the wall is folded"); the mesher relaxes the fold first, and the mesh passes
+    checkMesh with the wall within 1.2 mm of where it was."""
+    points = tube.vertices_mm.copy()
+    rim = np.intersect1d(tube.faces[tube.face_patch == 0], tube.faces[tube.face_patch != 0])
+    wall = np.setdiff1d(tube.faces[tube.face_patch == 0], rim)
+    slid = wall[np.argmin(np.abs(points[wall, 2] + 10.0) + np.abs(points[wall, 1]))]
+    points[slid, 2] += 1.2
+    folded = tube.with_vertices(points)
+    assert surface_quality(folded).max_fold_deg > 170
+    report = build_volume_mesh(folded, tmp_path, MeshParams(layers=3, first_layer_mm=0.2))  # 1 mm: not remeshed
+    assert report.checkmesh_ok and report.min_volume_mm3 > 0
+    wall_points = meshio.read(tmp_path / "mesh.vtu").points
+    assert np.abs(np.linalg.norm(wall_points[:, :2], axis=1).max() - RADIUS_MM) < 1.2
 
 
 def test_open_surface_is_refused(tube, tmp_path):

@@ -8,7 +8,7 @@ from ivccommon.surface.extraction import marching_cubes_surface
 from ivccommon.surface.mesh import read_surface, write_surface
 from ivccommon.surface.primitives import capped_tube
 from ivccommon.surface.quality import surface_quality
-from ivccommon.surface.smoothing import smooth_surface
+from ivccommon.surface.smoothing import fold_angles_deg, smooth_surface, unfold
 
 
 def ball_label(radius_mm=10.0, spacing=(0.87, 0.87, 1.5), centre=(5.0, -3.0, 2.0), direction=None):
@@ -69,6 +69,31 @@ def test_smoothing_keeps_connectivity_and_lowers_roughness():
     radius_spread = [np.linalg.norm(s.vertices_mm - s.vertices_mm.mean(0), axis=1).std() for s in (surface, smoothed)]
     assert radius_spread[1] < radius_spread[0]
     assert surface_quality(smoothed).watertight
+
+
+@pytest.mark.parametrize("next_to_the_rim", [False, True])
+def test_a_fold_is_relaxed_where_it_is_and_the_rims_stay(next_to_the_rim):
+    """A wall vertex of a capped 20 mm tube (0.78 mm edges) pushed 2 mm into the lumen folds its triangles
+    76° against their neighbours. Unfolding leaves no fold above the 60° limit, moves only vertices within
+    3 mm of the dent and never a vertex of a cap's rim; the dent stays partly (a local relaxation, not a
+    global smoothing)."""
+    tube = capped_tube(10.0)
+    points = tube.vertices_mm
+    rim = np.intersect1d(tube.faces[tube.face_patch == 0], tube.faces[tube.face_patch != 0])
+    wall = np.setdiff1d(tube.faces[tube.face_patch == 0], rim)
+    target = points[rim].min(axis=0)[2] + 0.8 if next_to_the_rim else points[:, 2].mean()
+    dent = wall[np.argmin(np.abs(points[wall, 2] - target) + np.abs(points[wall, 1]))]
+    radial = np.r_[points[dent, :2] / np.linalg.norm(points[dent, :2]), 0.0]
+    dented = tube.with_vertices(points - 2.0 * radial * (np.arange(len(points)) == dent)[:, None])
+    assert fold_angles_deg(tube)[1].max() < 5 and 70 < surface_quality(dented).max_fold_deg < 80
+
+    relaxed = unfold(dented, max_fold_deg=60.0)
+    assert surface_quality(relaxed).max_fold_deg <= 60.0
+    moved = np.linalg.norm(relaxed.vertices_mm - dented.vertices_mm, axis=1) > 0
+    assert moved[dent] and not moved[rim].any()
+    assert np.linalg.norm(points[moved] - points[dent], axis=1).max() < 3.0
+    assert 8.0 < np.linalg.norm(relaxed.vertices_mm[dent, :2]) < 10.0
+    assert np.array_equal(relaxed.faces, tube.faces) and np.array_equal(relaxed.face_patch, tube.face_patch)
 
 
 @pytest.mark.parametrize("suffix", [".vtp", ".stl"])

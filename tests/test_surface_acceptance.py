@@ -5,7 +5,7 @@ import pytest
 
 from ivccommon.imaging.phantom import ANATOMIES, make_phantom
 from ivccommon.pipeline import build_surface, find_centerline, segment
-from ivccommon.schemas import SegmentationParams, SurfaceParams
+from ivccommon.schemas import FOLD_LIMIT_DEG, SegmentationParams, SurfaceParams
 from ivccommon.surface.capping import centerline_tangent_at
 from ivccommon.surface.centerline import compute_centerline
 
@@ -31,6 +31,7 @@ def test_capped_surface_is_closed_named_and_close_to_the_truth(patient_chain):
     quality = result.quality
     assert quality.watertight and quality.manifold and quality.connected_components == 1
     assert quality.self_intersecting_triangles == 0
+    assert quality.max_fold_deg <= FOLD_LIMIT_DEG  # HC smoothing had left up to 132° (idealized, left renal vein)
     assert set(quality.patches) == PATCHES and quality.patches["wall"] == 0
     assert min(quality.patch_triangles.values()) > 10
     assert max(quality.cap_angles_deg.values()) < 2.0  # cap normal vs the local centerline, degrees

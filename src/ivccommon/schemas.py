@@ -45,6 +45,10 @@ class RegionGrowingParams(BaseModel):
         return self
 
 
+FOLD_LIMIT_DEG = 60.0
+"""Neighbouring triangles of a vessel surface whose normals differ by more than this (deg) are a fold."""
+
+
 class SmoothingParams(BaseModel):
     """Parameters of :func:`smooth_surface`."""
 
@@ -52,6 +56,9 @@ class SmoothingParams(BaseModel):
     iterations: int = Field(10, ge=0, le=500, description="number of smoothing passes")
     hc_alpha: float = Field(0.1, ge=0, le=1, description="HC: pull towards the input surface (0 to 1)")
     hc_beta: float = Field(0.5, ge=0, le=1, description="HC: share of a vertex's own correction (0 to 1)")
+    max_fold_deg: float | None = Field(
+        FOLD_LIMIT_DEG, gt=0, lt=180, description="folds sharper than this (deg between neighbouring triangles' "
+        "normals) are relaxed after smoothing; null: left as they are")
 
 
 class ReconstructionParams(BaseModel):
@@ -158,6 +165,9 @@ class SurfaceQuality(BaseModel):
     triangle_count: int
     vertex_count: int
     min_angle_deg: float = Field(description="smallest interior angle of any triangle")
+    max_fold_deg: float = Field(
+        0.0, description="largest angle between the normals of two neighbouring triangles of one patch, deg "
+        f"(above {FOLD_LIMIT_DEG:g}: a fold, which smoothing relaxes)")
     max_aspect_ratio: float | None = Field(None, description="largest longest-edge / shortest-altitude ratio")
     mean_edge_length_mm: float
     patches: dict[str, int] = Field(description="patch name → integer id (the cell array 'patch' in the files)")

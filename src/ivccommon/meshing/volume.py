@@ -1,6 +1,7 @@
 """The volume-mesh stage: capped vessel surface -> prism-layered tetrahedral CFD mesh of its lumen.
 
-Order: check the surface; remesh the wall to the global size; grow the prism layers
+Order: check the surface; remesh the wall to the global size and relax its folds (remeshing keeps
+a fold as a feature edge, and prisms on a fold have skewed faces); grow the prism layers
 (:mod:`.layers`), thinned under a deployed filter's wires; sweep the filter's wires at the wire
 cell and cut them at the layers (:mod:`.filter`); mesh the core less the filter with Gmsh
 (:mod:`.core`, in a child process, :mod:`.isolated`, so that a Gmsh abort is a refusal like any
@@ -38,10 +39,11 @@ from ivccommon.meshing.layers import MIN_THICKNESS_SHARE, grow_layers
 from ivccommon.openfoam import parse_checkmesh, run_tool, set_patch_types, write_minimal_system
 from ivccommon.progress import ProgressCallback
 from ivccommon.report.figures import mesh_figure
-from ivccommon.schemas import MeshCellCounts, MeshParams, MeshReport, RemeshParams
+from ivccommon.schemas import FOLD_LIMIT_DEG, MeshCellCounts, MeshParams, MeshReport, RemeshParams
 from ivccommon.surface.mesh import SurfaceMesh, write_surface
 from ivccommon.surface.reconstruction import is_closed_manifold
 from ivccommon.surface.remeshing import remesh_isotropic
+from ivccommon.surface.smoothing import unfold
 
 REMESH_TOLERANCE = 0.25
 """The wall is remeshed when its mean edge differs from ``size_mm`` by more than this share."""
@@ -87,6 +89,7 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
     if abs(mean_edge / params.size_mm - 1) > REMESH_TOLERANCE:
         report(0.05, f"remeshing the wall to {params.size_mm} mm")
         surface = remesh_isotropic(surface, RemeshParams(target_edge_mm=params.size_mm))
+    surface = unfold(surface, max_fold_deg=FOLD_LIMIT_DEG)
     lap("surface")
     report(0.2, "growing prism layers")
     gap = GAP_SHARE * params.size_mm

@@ -13,7 +13,7 @@ from ivccommon.imaging.volume import LabelMap
 from ivccommon.schemas import SmoothingParams, SurfaceQuality
 from ivccommon.surface.extraction import marching_cubes_surface, signed_volume_mm3
 from ivccommon.surface.mesh import SurfaceMesh
-from ivccommon.surface.smoothing import smooth_surface
+from ivccommon.surface.smoothing import fold_angles_deg, smooth_surface
 
 #: Seed of the random surface samples of :func:`surface_distance_mm` (results are reproducible).
 DISTANCE_SEED = 0
@@ -134,6 +134,7 @@ def surface_quality(surface: SurfaceMesh, *, truth: SurfaceMesh | None = None,
         triangle_count=len(surface.faces),
         vertex_count=len(v),
         min_angle_deg=min_angle,
+        max_fold_deg=float(fold_angles_deg(surface)[1].max(initial=0.0)),
         max_aspect_ratio=max_aspect,
         mean_edge_length_mm=float(lengths.mean()),
         patches={name: i for i, name in enumerate(surface.patch_names)},
