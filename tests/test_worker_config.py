@@ -4,8 +4,11 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from services.common.settings import Settings
 from services.worker.celery_app import STAGE_TASKS, make_celery
+from tests.service_support import port_open, scratch_postgres_database
 
 
 def test_durable_delivery_settings(tmp_path):
@@ -39,3 +42,34 @@ def test_the_worker_runs_openblas_on_one_thread():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120, check=True)
     count, threads = out.stdout.split(" ", 1)
     assert int(count) >= 1 and threads.strip() == "[" + ", ".join(["1"] * int(count)) + "]"
+
+
+@pytest.mark.skipif(not port_open("127.0.0.1", 5432), reason="PostgreSQL is not running on 127.0.0.1:5432")
+def test_a_forked_pool_process_talks_to_the_database_on_its_own_session(tmp_path):
+    """The worker's main process connects when it creates the tables; a prefork child that inherited that
+    pooled connection shared one PostgreSQL session with its siblings, and their statements interleaved
+    ("prepared statement ... does not exist": the stage failed, and so did recording it, leaving the job
+    running). After Celery's worker_process_init the child's server session is its own."""
+    code = (
+        "import os\n"
+        "from celery.signals import worker_process_init\n"
+        "from sqlalchemy import text\n"
+        "import services.worker.tasks as tasks\n"
+        "def backend():\n"
+        "    with tasks.engine.connect() as connection:\n"
+        "        return connection.execute(text('SELECT pg_backend_pid()')).scalar()\n"
+        "parent = backend()\n"
+        "read, write = os.pipe()\n"
+        "if os.fork() == 0:\n"
+        "    worker_process_init.send(sender=None)\n"
+        "    os.write(write, str(backend()).encode())\n"
+        "    os._exit(0)\n"
+        "os.wait()\n"
+        "print(parent, os.read(read, 64).decode())\n"
+    )
+    with scratch_postgres_database() as url:
+        env = {**os.environ, "IVC_DATABASE_URL": url, "IVC_DATA_DIR": str(tmp_path)}
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    parent, child = out.stdout.split()
+    assert parent != child

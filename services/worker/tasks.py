@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from celery.exceptions import Ignore, SoftTimeLimitExceeded
+from celery.signals import worker_process_init
 from sqlalchemy import func, select, update
 
 from ivccommon.devices.model import design_from_dict
@@ -50,7 +51,16 @@ MAX_STAGE_ATTEMPTS = 3
 settings = Settings()
 settings.ensure_dirs()
 celery = make_celery(settings)
-Session = make_sessionmaker(make_engine(settings.sqlalchemy_url))
+engine = make_engine(settings.sqlalchemy_url)
+Session = make_sessionmaker(engine)  # creates the tables: the pool now holds the main process's connection
+
+
+@worker_process_init.connect
+def _connect_afresh(**_signal) -> None:
+    """Each forked pool process opens its own database connections. Inherited ones are the main process's
+    socket, shared with the other children: on PostgreSQL their statements then interleave on one session
+    ("prepared statement ... does not exist"), the stage fails and so does recording its failure."""
+    engine.dispose(close=False)
 store = ArtifactStore(settings.artifact_dir)
 
 
