@@ -49,7 +49,7 @@ def database_kinds() -> list:
     ]
 
 
-@pytest.fixture(params=database_kinds())
+@pytest.fixture(scope="module", params=database_kinds())
 def database_url(request) -> Iterator[str]:
     """'' (SQLite in the data directory) or a scratch PostgreSQL database."""
     if request.param == "sqlite":
@@ -67,10 +67,12 @@ def phantom_series(tmp_path_factory):
     return phantom, sorted(Path(paths["ct"]).iterdir())
 
 
-@pytest.fixture
-def service(database_url, tmp_path):
-    """(test client, worker process) sharing a data directory, a database and Redis."""
+@pytest.fixture(scope="module")
+def service(database_url, tmp_path_factory):
+    """(test client, worker process, its log) sharing a data directory, a database and Redis: one service per
+    database for the module's tests, as in production, where one worker runs job after job."""
     require_redis()
+    tmp_path = tmp_path_factory.mktemp("service")
     settings = make_settings(tmp_path / "data", database_url=database_url)
     env = {
         **os.environ,
