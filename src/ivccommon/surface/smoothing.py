@@ -10,7 +10,7 @@ it within 0.5% after 30 passes. Connectivity and patches are unchanged: only ver
 
 Every smoothing ends by relaxing folds (:func:`unfold`): where two triangles of one patch meet with
 normals more than ``max_fold_deg`` apart, the vertices around that edge take plain Laplacian steps
-(trimesh's ``filter_laplacian`` with every other vertex pinned) until the fold is gone. A vessel
+(trimesh's ``filter_laplacian`` with every other vertex pinned) until no fold is left or they stop easing. A vessel
 wall sampled at about 1 mm bends far less from one triangle to the next; HC smoothing can keep
 or sharpen a fold where marching cubes' staircase was steep. On the `idealized` phantom it left a
 132° fold 2.6 mm off the truth by the left renal vein (0.6 mm after unfolding); the volume mesher's
@@ -33,7 +33,8 @@ UNFOLD_RINGS = 2
 UNFOLD_PASSES = 30
 """Rounds of fold detection and relaxation (3 Laplacian steps each) before the rest is left as it is."""
 UNFOLD_PATIENCE = 5
-"""Rounds without the sharpest fold easing after which the folds left are taken as fixed by the rims."""
+"""Rounds without the sharpest fold easing after which the folds left are taken as not relaxable (held by a
+cap's rim, or two sheets of the wall that touch)."""
 
 
 def _hc_laplacian(surface: SurfaceMesh, params: SmoothingParams) -> np.ndarray:
