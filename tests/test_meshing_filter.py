@@ -13,14 +13,15 @@ import pytest
 from ivccommon.devices import catalog_design
 from ivccommon.errors import InvalidInputError
 from ivccommon.meshing import build_volume_mesh
-from ivccommon.meshing.filter import lumen_depth
+from ivccommon.meshing.filter import WIRE_FOLD_DEG, lumen_depth
 from ivccommon.meshing.layers import MIN_THICKNESS_SHARE
 from ivccommon.placement.deploy import place_filter, write_placement
 from ivccommon.placement.site import PlacementSite
 from ivccommon.schemas import MeshParams, PlacementParams, VesselWallParams
 from ivccommon.surface.extraction import signed_volume_mm3
-from ivccommon.surface.mesh import read_surface
+from ivccommon.surface.mesh import SurfaceMesh, read_surface
 from ivccommon.surface.primitives import capped_tube
+from ivccommon.surface.smoothing import fold_angles_deg, unfold
 from tests.test_meshing import boundary_types, cell_volumes_mm3
 
 WIRE_MM = 0.41  # the g2x-like wire
@@ -74,6 +75,27 @@ def test_four_cells_across_every_wire(meshed):
     edges = np.linalg.norm(triangles - np.roll(triangles, 1, axis=1), axis=2)
     assert report.filter_cell_mm == pytest.approx(WIRE_MM / 4)
     assert np.median(edges) == pytest.approx(WIRE_MM / 4, rel=0.2)
+    assert fold_angles_deg(wires)[1].max() <= WIRE_FOLD_DEG  # no fin for Gmsh's boundary recovery to refuse
+
+
+def test_a_fin_on_a_wire_is_relaxed_and_its_square_edges_stay():
+    """A wire's cut end is a 90° edge and stays; a fin (a vertex slid past its neighbour, two facets folded
+    flat) is relaxed: Gmsh refused the TrapEase-like's evened wires for one ("two exactly self-intersecting
+    facets"), at every attempt."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.4, 0.4, 2.0)).subdivide().subdivide().subdivide()
+    wire = SurfaceMesh(box.vertices, box.faces)
+    points = wire.vertices_mm.copy()
+    on_side = np.flatnonzero((np.abs(points[:, 0] - 0.2) < 1e-9) & (np.abs(points[:, 1]) < 0.1)
+                             & (np.abs(points[:, 2]) < 0.5))
+    points[on_side[0], 2] += 0.4  # past its neighbour along the wire (0.25 mm away): the facets fold over
+    finned = wire.with_vertices(points)
+    assert fold_angles_deg(finned)[1].max() > 170
+    relaxed = unfold(finned, max_fold_deg=WIRE_FOLD_DEG)
+    angles = fold_angles_deg(relaxed)[1]
+    assert angles.max() <= WIRE_FOLD_DEG and (np.abs(angles - 90) < 1e-6).sum() == (
+        np.abs(fold_angles_deg(wire)[1] - 90) < 1e-6).sum()  # every square edge is still square
 
 
 def test_layers_thin_under_the_wires_and_still_cover_the_wall(meshed, placed):

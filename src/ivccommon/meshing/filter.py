@@ -39,6 +39,7 @@ from ivccommon.schemas import RemeshParams
 from ivccommon.surface.mesh import SurfaceMesh, to_polydata
 from ivccommon.surface.reconstruction import is_closed_manifold
 from ivccommon.surface.remeshing import remesh_isotropic
+from ivccommon.surface.smoothing import unfold
 
 WIRE_CELLS_ACROSS = 4
 """Cells across the thinnest wire's section."""
@@ -49,6 +50,11 @@ RETRY_SHRINK = 0.06
 """Each filleted attempt after the first evens the wire surface out at this share less of the wire cell."""
 MIN_PIECE_DIAMETERS = 4
 """A piece of wire left by the cut shorter than this many wire diameters is dropped."""
+WIRE_FOLD_DEG = 120.0
+"""Facets of the evened wire surface meeting sharper than this are relaxed (:func:`~ivccommon.surface.smoothing.
+unfold`): MeshLab's remeshing leaves a few fins, two facets folded flat on one edge, which Gmsh's boundary
+recovery refuses ("two exactly self-intersecting facets"); the real edges, the wires' cut ends and the hubs'
+rims, are 90°."""
 HUB_FILLET_CELLS = 6
 """From the second attempt on, the strips where wires leave a hub are filled out to this many wire cells
 from it (:func:`~ivccommon.devices.export.hub_fillet`)."""
@@ -226,7 +232,7 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     sides = min(64, max(8, math.ceil(math.pi * largest / cell_mm)))
     fillet = HUB_FILLET_CELLS * cell_mm if attempt else None
     swept = design_surface(trimmed, segments=sides, simplify_mm=None, hub_fillet_mm=fillet)
-    even = _evened(swept, cell_mm * (1 - RETRY_SHRINK * max(attempt - 1, 0)))
+    even = unfold(_evened(swept, cell_mm * (1 - RETRY_SHRINK * max(attempt - 1, 0))), max_fold_deg=WIRE_FOLD_DEG)
     surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
     nodes = np.array(list(design.nodes.values()))  # device frame: z along the axis from the apex
     return FilterHole(surface, cell_mm, float(total), float(kept), tuple(cut), float(np.ptp(nodes[:, 2])),
