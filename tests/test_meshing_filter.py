@@ -13,7 +13,7 @@ import pytest
 from ivccommon.devices import catalog_design
 from ivccommon.errors import InvalidInputError
 from ivccommon.meshing import build_volume_mesh
-from ivccommon.meshing.filter import WIRE_FOLD_DEG, lumen_depth
+from ivccommon.meshing.filter import WIRE_FOLD_DEG, _without_pits, lumen_depth
 from ivccommon.meshing.layers import MIN_THICKNESS_SHARE
 from ivccommon.placement.deploy import place_filter, write_placement
 from ivccommon.placement.site import PlacementSite
@@ -76,6 +76,29 @@ def test_four_cells_across_every_wire(meshed):
     assert report.filter_cell_mm == pytest.approx(WIRE_MM / 4)
     assert np.median(edges) == pytest.approx(WIRE_MM / 4, rel=0.2)
     assert fold_angles_deg(wires)[1].max() <= WIRE_FOLD_DEG  # no fin for Gmsh's boundary recovery to refuse
+
+
+def test_a_pit_of_three_triangles_is_closed_over():
+    """A vertex of only three triangles (here a pit 0.02 mm deep in one facet of a 1 mm sphere) is removed
+    and its triangles replaced by the one over them, outward as before; Gmsh sealed such a pit with a tetrahedron
+    of four boundary nodes (skewness 4.4 on the G2X-like's hub). A lone tetrahedron is left as it is."""
+    import trimesh
+
+    from ivccommon.surface.reconstruction import is_closed_manifold
+
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    a, b, c = sphere.faces[0]
+    centre = sphere.vertices[[a, b, c]].mean(axis=0) * 0.98
+    pit = len(sphere.vertices)
+    faces = np.vstack([sphere.faces[1:], [[a, b, pit], [b, c, pit], [c, a, pit]]])
+    pitted = SurfaceMesh(np.vstack([sphere.vertices, centre]), faces, None, ("filter",))
+    assert np.bincount(pitted.faces.ravel()).min() == 3
+    closed = _without_pits(pitted)
+    assert len(closed.faces) == len(sphere.faces) and len(closed.vertices_mm) == len(sphere.vertices)
+    assert np.bincount(closed.faces.ravel()).min() == 5 and is_closed_manifold(closed)
+    assert signed_volume_mm3(closed.vertices_mm, closed.faces) == pytest.approx(sphere.volume, rel=1e-12)
+    tetrahedron = SurfaceMesh(np.eye(4, 3), [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]], None, ("filter",))
+    assert np.array_equal(_without_pits(tetrahedron).faces, tetrahedron.faces)
 
 
 def test_a_fin_on_a_wire_is_relaxed_and_its_square_edges_stay():

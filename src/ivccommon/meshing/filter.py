@@ -232,7 +232,8 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     sides = min(64, max(8, math.ceil(math.pi * largest / cell_mm)))
     fillet = HUB_FILLET_CELLS * cell_mm if attempt else None
     swept = design_surface(trimmed, segments=sides, simplify_mm=None, hub_fillet_mm=fillet)
-    even = unfold(_evened(swept, cell_mm * (1 - RETRY_SHRINK * max(attempt - 1, 0))), max_fold_deg=WIRE_FOLD_DEG)
+    even = _without_pits(unfold(_evened(swept, cell_mm * (1 - RETRY_SHRINK * max(attempt - 1, 0))),
+                                max_fold_deg=WIRE_FOLD_DEG))
     surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
     nodes = np.array(list(design.nodes.values()))  # device frame: z along the axis from the apex
     return FilterHole(surface, cell_mm, float(total), float(kept), tuple(cut), float(np.ptp(nodes[:, 2])),
@@ -254,6 +255,50 @@ def _evened(swept: SurfaceMesh, cell_mm: float) -> SurfaceMesh:
             return cleaned
     raise MeshingError(f"the filter's wire surface could not be remeshed to {cell_mm:.3f} mm without degenerate "
                        "triangles")
+
+
+def _without_pits(surface: SurfaceMesh) -> SurfaceMesh:
+    """``surface`` with every vertex of only three triangles removed, its three triangles replaced by the one
+    across their outer edges (same orientation), until none is left.
+
+    Such a vertex makes a small pit or bump that Gmsh seals with a tetrahedron whose four nodes are all on
+    the boundary: it cannot be moved, and checkMesh fails its skewness (4.4 on the G2X-like at a hub,
+    3 of its 4 faces on the wire surface). Single-patch surfaces (the wires'); vertices are renumbered.
+    """
+    faces = surface.faces
+    while True:
+        valence = np.bincount(faces.ravel(), minlength=len(surface.vertices_mm))
+        lone = np.flatnonzero(valence == 3)
+        around: dict[int, list[int]] = {int(v): [] for v in lone}
+        for index, row in enumerate(faces.tolist()):
+            for v in row:
+                if v in around:
+                    around[v].append(index)
+        existing = {tuple(sorted(row)) for row in faces.tolist()}
+        dropped, added, touched = set(), [], set()
+        for v, rows in around.items():
+            corners = {v}
+            following = {}
+            for index in rows:
+                row = faces[index].tolist()
+                k = row.index(v)
+                following[row[(k + 1) % 3]] = row[(k + 2) % 3]
+                corners |= set(row)
+            a = next(iter(following))
+            b = following[a]
+            c = following.get(b)
+            if c is None or following.get(c) != a or tuple(sorted((a, b, c))) in existing or corners & touched:
+                continue  # not a simple fan, or the three already close a triangle (a lone tetrahedron)
+            dropped |= set(rows)
+            added.append((a, b, c))
+            touched |= corners
+        if not added:
+            break
+        keep = np.ones(len(faces), bool)
+        keep[list(dropped)] = False
+        faces = np.vstack([faces[keep], np.array(added, dtype=faces.dtype)])
+    used, renumbered = np.unique(faces, return_inverse=True)
+    return SurfaceMesh(surface.vertices_mm[used], renumbered.reshape(-1, 3), None, surface.patch_names)
 
 
 def _runs(keep: np.ndarray) -> list[tuple[int, int]]:
