@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 
 from ivccommon.imaging.phantom import ANATOMIES, make_phantom
+from ivccommon.meshing.layers import grow_layers
+from ivccommon.meshing.volume import wall_for_layers
 from ivccommon.pipeline import build_surface, find_centerline, segment
-from ivccommon.schemas import FOLD_LIMIT_DEG, SegmentationParams, SurfaceParams
+from ivccommon.schemas import FOLD_LIMIT_DEG, MeshParams, SegmentationParams, SurfaceParams
 from ivccommon.surface.capping import centerline_tangent_at
 from ivccommon.surface.centerline import compute_centerline
 
@@ -37,6 +39,15 @@ def test_capped_surface_is_closed_named_and_close_to_the_truth(patient_chain):
     assert max(quality.cap_angles_deg.values()) < 2.0  # cap normal vs the local centerline, degrees
     assert quality.distance_to_truth_mm["mean"] < 0.5  # mm, against the truth surface capped the same way
     assert not result.poisson_applied  # 0.87 × 0.87 × 1.5 mm voxels: not over-refined
+
+
+def test_the_mesher_grows_full_boundary_layers_on_99_percent_of_the_wall(patient_chain):
+    """The CFD mesher's wall (:func:`wall_for_layers`, 1 mm) takes all ten layers at full height over ≥ 99 % of its
+    area. As smoothed, its slivers made the layers thin: 95.5–96.8 % (below the meshing issue's 95 % once a
+    filter's wires thin them further)."""
+    _, _, result = patient_chain
+    layers = grow_layers(wall_for_layers(result.surface, 1.0), MeshParams())
+    assert layers.coverage()[0] >= 0.99
 
 
 def test_caps_face_the_truth_centerline(patient_chain):

@@ -46,7 +46,12 @@ from ivccommon.surface.remeshing import remesh_isotropic
 from ivccommon.surface.smoothing import unfold
 
 REMESH_TOLERANCE = 0.25
-"""The wall is remeshed when its mean edge differs from ``size_mm`` by more than this share."""
+"""The wall is remeshed when its mean edge differs from ``size_mm`` by more than this share, or when a wall
+triangle's quality is below ``MIN_WALL_QUALITY``."""
+MIN_WALL_QUALITY = 0.3
+"""4√3 · area / Σ edge² (1 for an equilateral triangle). Smoothing leaves slivers (1.2 % of the segmented
+idealized phantom's wall, down to 0.015), and the layers thin over them: full-height coverage was 95.5 % on
+it without a filter, 99.7 % once remeshed."""
 WALL_PATCHES = ("wall", FILTER)
 GAP_SHARE = 0.5
 """The filter's wires keep this share of ``size_mm`` from the layers' top (where they come nearer, the
@@ -84,12 +89,8 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
 
     report(0.0, "checking the surface")
     _check_vessel(surface)
-    edges = surface.vertices_mm[surface.faces]
-    mean_edge = float(np.linalg.norm(edges[:, 1] - edges[:, 0], axis=1).mean())
-    if abs(mean_edge / params.size_mm - 1) > REMESH_TOLERANCE:
-        report(0.05, f"remeshing the wall to {params.size_mm} mm")
-        surface = remesh_isotropic(surface, RemeshParams(target_edge_mm=params.size_mm))
-    surface = unfold(surface, max_fold_deg=FOLD_LIMIT_DEG)
+    report(0.05, "preparing the wall for the layers")
+    surface = wall_for_layers(surface, params.size_mm)
     lap("surface")
     report(0.2, "growing prism layers")
     gap = GAP_SHARE * params.size_mm
@@ -177,13 +178,32 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
     return result
 
 
+def wall_for_layers(surface: SurfaceMesh, size_mm: float) -> SurfaceMesh:
+    """``surface`` remeshed to ``size_mm`` where its wall is off that size or has slivers, and its folds relaxed
+    (remeshing keeps a fold as a feature edge, and prisms on a fold have skewed faces)."""
+    if _needs_remeshing(surface, size_mm):
+        surface = remesh_isotropic(surface, RemeshParams(target_edge_mm=size_mm))
+    return unfold(surface, max_fold_deg=FOLD_LIMIT_DEG)
+
+
+def _needs_remeshing(surface: SurfaceMesh, size_mm: float) -> bool:
+    """Whether the wall's triangles are off ``size_mm`` on average or any is a sliver (:data:`REMESH_TOLERANCE`)."""
+    wall = surface.vertices_mm[surface.faces[surface.face_patch == surface.patch_names.index("wall")]]
+    edges = np.linalg.norm(wall - np.roll(wall, 1, axis=1), axis=2)
+    area = 0.5 * np.linalg.norm(np.cross(wall[:, 1] - wall[:, 0], wall[:, 2] - wall[:, 0]), axis=1)
+    quality = 4 * np.sqrt(3) * area / (edges ** 2).sum(axis=1)
+    return abs(edges.mean() / size_mm - 1) > REMESH_TOLERANCE or quality.min() < MIN_WALL_QUALITY
+
+
 def _check_vessel(surface: SurfaceMesh) -> None:
     if not is_closed_manifold(surface):
         raise InvalidInputError("the vessel surface is open or not manifold; a CFD mesh needs a closed lumen "
                                 "(cap the ends with `ivc surface`)")
     names = [surface.patch_names[i] for i in np.unique(surface.face_patch)]
-    if not any(n.startswith("inlet") for n in names) or not any(n.startswith("outlet") for n in names):
-        raise InvalidInputError(f"the vessel surface needs inlet* and outlet* cap patches; it has {names}")
+    if "wall" not in names or not any(n.startswith("inlet") for n in names) or not any(
+            n.startswith("outlet") for n in names):
+        raise InvalidInputError(f"the vessel surface needs a wall patch and inlet* and outlet* cap patches; it has "
+                                f"{names}")
 
 
 def write_vtu(mesh: MixedMesh, path: Path) -> Path:
