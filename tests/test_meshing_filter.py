@@ -13,7 +13,7 @@ import pytest
 from ivccommon.devices import catalog_design
 from ivccommon.errors import InvalidInputError
 from ivccommon.meshing import build_volume_mesh
-from ivccommon.meshing.filter import WIRE_FOLD_DEG, _without_pits, lumen_depth
+from ivccommon.meshing.filter import WIRE_FOLD_DEG, _without_pits, _without_short_edges, lumen_depth
 from ivccommon.meshing.layers import MIN_THICKNESS_SHARE
 from ivccommon.placement.deploy import place_filter, write_placement
 from ivccommon.placement.site import PlacementSite
@@ -99,6 +99,36 @@ def test_a_pit_of_three_triangles_is_closed_over():
     assert signed_volume_mm3(closed.vertices_mm, closed.faces) == pytest.approx(sphere.volume, rel=1e-12)
     tetrahedron = SurfaceMesh(np.eye(4, 3), [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]], None, ("filter",))
     assert np.array_equal(_without_pits(tetrahedron).faces, tetrahedron.faces)
+
+
+def test_short_edges_of_the_wire_surface_are_collapsed():
+    """Edges below a quarter of the wire cell go (MeshLab left 0.004 mm ones in the TrapEase-like's 0.087 mm
+    surface, and a face that small failed checkMesh's skewness): here two vertices of a 1 mm sphere slid to
+    within 1 % of a neighbour. The surface stays closed, its volume within 0.1 %; a tetrahedron, where every
+    collapse would pinch the surface, is left as it is."""
+    import trimesh
+
+    from ivccommon.surface.reconstruction import is_closed_manifold
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    points = sphere.vertices.copy()
+    for a, b in sphere.edges_unique[[0, 500]]:
+        points[a] = points[b] + 0.01 * (points[a] - points[b])
+    slid = SurfaceMesh(points, sphere.faces, None, ("filter",))
+    cell = float(sphere.edges_unique_length.mean())
+
+    def shortest(surface):
+        corners = surface.vertices_mm[surface.faces]
+        return np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).min()
+
+    assert shortest(slid) < 0.02 * cell
+    collapsed = _without_short_edges(slid, 0.25 * cell)
+    assert shortest(collapsed) >= 0.25 * cell and is_closed_manifold(collapsed)
+    assert len(collapsed.faces) == len(sphere.faces) - 4
+    assert signed_volume_mm3(collapsed.vertices_mm, collapsed.faces) == pytest.approx(
+        signed_volume_mm3(points, sphere.faces), rel=1e-3)
+    tetrahedron = SurfaceMesh(np.eye(4, 3), [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]], None, ("filter",))
+    assert np.array_equal(_without_short_edges(tetrahedron, 10.0).faces, tetrahedron.faces)
 
 
 def test_a_fin_on_a_wire_is_relaxed_and_its_square_edges_stay():

@@ -55,6 +55,8 @@ WIRE_FOLD_DEG = 120.0
 unfold`): MeshLab's remeshing leaves a few fins, two facets folded flat on one edge, which Gmsh's boundary
 recovery refuses ("two exactly self-intersecting facets"); the real edges, the wires' cut ends and the hubs'
 rims, are 90°."""
+SHORT_EDGE_SHARE = 0.25
+"""Wire-surface vertices closer than this share of the wire cell are merged (:func:`_without_short_edges`)."""
 HUB_FILLET_CELLS = 6
 """From the second attempt on, the strips where wires leave a hub are filled out to this many wire cells
 from it (:func:`~ivccommon.devices.export.hub_fillet`)."""
@@ -232,7 +234,8 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     sides = min(64, max(8, math.ceil(math.pi * largest / cell_mm)))
     fillet = HUB_FILLET_CELLS * cell_mm if attempt else None
     swept = design_surface(trimmed, segments=sides, simplify_mm=None, hub_fillet_mm=fillet)
-    even = _without_pits(unfold(_evened(swept, cell_mm * (1 - RETRY_SHRINK * max(attempt - 1, 0))),
+    target = cell_mm * (1 - RETRY_SHRINK * max(attempt - 1, 0))
+    even = _without_pits(unfold(_without_short_edges(_evened(swept, target), SHORT_EDGE_SHARE * target),
                                 max_fold_deg=WIRE_FOLD_DEG))
     surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
     nodes = np.array(list(design.nodes.values()))  # device frame: z along the axis from the apex
@@ -255,6 +258,69 @@ def _evened(swept: SurfaceMesh, cell_mm: float) -> SurfaceMesh:
             return cleaned
     raise MeshingError(f"the filter's wire surface could not be remeshed to {cell_mm:.3f} mm without degenerate "
                        "triangles")
+
+
+def _without_short_edges(surface: SurfaceMesh, min_edge_mm: float) -> SurfaceMesh:
+    """``surface`` with every edge shorter than ``min_edge_mm`` collapsed to its midpoint where that keeps the
+    surface manifold (the link condition: the edge's ends share no neighbour but its two triangles' third
+    corners) and turns no triangle over, in rounds of edges with no vertex in common, until none is left.
+
+    MeshLab's remeshing keeps tiny triangles where feature lines meet (edges of 0.004 mm in a 0.087 mm wire
+    surface, at the TrapEase-like's hubs); a boundary face that small beside a tetrahedron of the wire cell
+    failed checkMesh's skewness (5.1). MeshLab's merging of close vertices does not keep the surface
+    manifold there, and its edge-collapse decimation works on the whole surface, not on its short edges.
+    Single-patch surfaces (the wires'); vertices are renumbered.
+    """
+    points, faces = surface.vertices_mm.copy(), surface.faces.copy()
+    alive = np.ones(len(faces), bool)
+    while True:
+        live = faces[alive]
+        corners = points[live]
+        lengths = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2)
+        short = np.argwhere(lengths < min_edge_mm)
+        if not len(short):
+            break
+        order = np.argsort(lengths[short[:, 0], short[:, 1]])
+        around: dict[int, set[int]] = {}
+        for index, row in zip(np.flatnonzero(alive).tolist(), live.tolist(), strict=True):
+            for v in row:
+                around.setdefault(v, set()).add(index)
+        touched: set[int] = set()
+        collapsed = False
+        for row, k in short[order].tolist():
+            u, v = int(live[row, k]), int(live[row, (k + 1) % 3])
+            if u in touched or v in touched:
+                continue
+            both = around[u] & around[v]
+            neighbours = [set(faces[list(around[w])].ravel()) - {w} for w in (u, v)]
+            shared = (neighbours[0] & neighbours[1])
+            if len(both) != 2 or shared != set(faces[list(both)].ravel()) - {u, v}:
+                continue  # not a simple edge of two triangles, or collapsing it would pinch the surface
+            midpoint = 0.5 * (points[u] + points[v])
+            changed = sorted((around[u] | around[v]) - both)
+            before = faces[changed]
+            after = np.where(before == v, u, before)
+            moved = points.copy()
+            moved[[u, v]] = midpoint
+            if (np.einsum("ij,ij->i", _normals(points, before), _normals(moved, after)) <= 0).any() or len(
+                    {tuple(sorted(r)) for r in after.tolist()}) < len(after):
+                continue  # a triangle would turn over, or two become one (a tetrahedron's last collapse)
+            points[u] = midpoint
+            faces[changed] = after
+            alive[list(both)] = False
+            for index in changed:
+                around.setdefault(u, set()).add(index)
+            touched |= neighbours[0] | neighbours[1] | {u, v}
+            collapsed = True
+        if not collapsed:
+            break
+    used, renumbered = np.unique(faces[alive], return_inverse=True)
+    return SurfaceMesh(points[used], renumbered.reshape(-1, 3), None, surface.patch_names)
+
+
+def _normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    corners = points[faces]
+    return np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
 
 
 def _without_pits(surface: SurfaceMesh) -> SurfaceMesh:
