@@ -15,7 +15,7 @@ from scipy.optimize import brentq
 
 from ivccommon.cfd import run_cfd
 from ivccommon.cfd.case import L_PER_MIN, write_case
-from ivccommon.cfd.solve import CfdError
+from ivccommon.cfd.solve import CfdError, diverged
 from ivccommon.errors import InvalidInputError
 from ivccommon.meshing import build_volume_mesh
 from ivccommon.openfoam import read_field
@@ -123,7 +123,17 @@ def test_a_divergence_fails_with_what_happened_and_the_log_kept(tube_mesh, tmp_p
     """A real blow-up: an absurd 10⁵ L/min with no under-relaxation."""
     with pytest.raises(CfdError, match=r"diverged at iteration \d+ \(a floating-point exception.*relaxation"):
         run_cfd(tube_mesh, tmp_path, CfdParams(inlet_flows_l_min={"inlet": 1e5}, relaxation=1.0))
-    assert "sigFpe" in (tmp_path / "log.simpleFoam").read_text()
+    assert diverged((tmp_path / "log.simpleFoam").read_text())
+
+
+def test_a_solve_stopped_from_outside_is_not_called_a_divergence():
+    """The header every log has names the floating-point trap; a solve killed there (a time limit, by hand) was
+    reported as "diverged ... a floating-point exception". Only the trap's handler in a stack trace, or a NaN, is."""
+    header = ("trapFpe: Floating point exception trapping enabled (FOAM_SIGFPE).\n"
+              "Time = 248\n\nsmoothSolver:  Solving for Ux, Initial residual = 0.000454, Final residual = 2e-05\n")
+    assert not diverged(header)
+    assert diverged(header + "#1  Foam::sigFpe::sigHandler(int) at ??:?\n")
+    assert diverged(header + "GAMG:  Solving for p, Initial residual = nan, Final residual = nan\n")
 
 
 def test_units_velocities_in_metres_per_second_and_pressures_in_pascal(poiseuille):

@@ -159,12 +159,19 @@ def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
             stream_tool(["simpleFoam"], case, "simpleFoam", on_line)
     except FoamError as error:
         log = (case / "log.simpleFoam").read_text() if (case / "log.simpleFoam").is_file() else ""
-        if "Floating point exception" in log or "sigFpe" in log or "nan" in log.lower():
+        if diverged(log):
             raise CfdError(f"simpleFoam diverged at iteration {state['iteration']} (a floating-point exception: "
                            f"the solution blew up); the log is log.simpleFoam. {ADVICE}") from error
         raise
     history["converged_by_residual"] = "solution converged in" in (case / "log.simpleFoam").read_text()
     return history
+
+
+def diverged(log: str) -> bool:
+    """Whether a failed simpleFoam's log shows a blow-up: OpenFOAM's floating-point trap in the stack trace, or a
+    NaN. Every log's header names the trap ("Floating point exception trapping enabled"), so that is no sign:
+    matched, a solve killed by its time limit or by hand was reported as a divergence."""
+    return "sigFpe::sigHandler" in log or re.search(r"\bnan\b", log, re.IGNORECASE) is not None
 
 
 def _fraction_done(iteration: int, p_residuals: list[float], params: CfdParams) -> float:
