@@ -56,7 +56,7 @@ unfold`): MeshLab's remeshing leaves a few fins, two facets folded flat on one e
 recovery refuses ("two exactly self-intersecting facets"); the real edges, the wires' cut ends and the hubs'
 rims, are 90°."""
 SHORT_EDGE_SHARE = 0.25
-"""Wire-surface vertices closer than this share of the wire cell are merged (:func:`_without_short_edges`)."""
+"""Wire-surface edges shorter than this share of the wire cell are collapsed (:func:`_without_short_edges`)."""
 HUB_FILLET_CELLS = 6
 """From the second attempt on, the strips where wires leave a hub are filled out to this many wire cells
 from it (:func:`~ivccommon.devices.export.hub_fillet`)."""
@@ -300,16 +300,15 @@ def _without_short_edges(surface: SurfaceMesh, min_edge_mm: float) -> SurfaceMes
             changed = sorted((around[u] | around[v]) - both)
             before = faces[changed]
             after = np.where(before == v, u, before)
-            moved = points.copy()
-            moved[[u, v]] = midpoint
-            if (np.einsum("ij,ij->i", _normals(points, before), _normals(moved, after)) <= 0).any() or len(
+            corners = points[after]
+            corners[after == u] = midpoint
+            if (np.einsum("ij,ij->i", _normals(points[before]), _normals(corners)) <= 0).any() or len(
                     {tuple(sorted(r)) for r in after.tolist()}) < len(after):
                 continue  # a triangle would turn over, or two become one (a tetrahedron's last collapse)
             points[u] = midpoint
             faces[changed] = after
             alive[list(both)] = False
-            for index in changed:
-                around.setdefault(u, set()).add(index)
+            around[u] |= set(changed)
             touched |= neighbours[0] | neighbours[1] | {u, v}
             collapsed = True
         if not collapsed:
@@ -318,8 +317,8 @@ def _without_short_edges(surface: SurfaceMesh, min_edge_mm: float) -> SurfaceMes
     return SurfaceMesh(points[used], renumbered.reshape(-1, 3), None, surface.patch_names)
 
 
-def _normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    corners = points[faces]
+def _normals(corners: np.ndarray) -> np.ndarray:
+    """Area-weighted normals of triangles given by their corners (k, 3, 3)."""
     return np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
 
 
