@@ -15,7 +15,7 @@ from scipy.optimize import brentq
 
 from ivccommon.cfd import run_cfd
 from ivccommon.cfd.case import L_PER_MIN, write_case
-from ivccommon.cfd.solve import CfdError, diverged
+from ivccommon.cfd.solve import CfdError, diverged, stalled
 from ivccommon.errors import InvalidInputError
 from ivccommon.meshing import build_volume_mesh
 from ivccommon.openfoam import read_field
@@ -134,6 +134,33 @@ def test_a_solve_stopped_from_outside_is_not_called_a_divergence():
     assert not diverged(header)
     assert diverged(header + "#1  Foam::sigFpe::sigHandler(int) at ??:?\n")
     assert diverged(header + "GAMG:  Solving for p, Initial residual = nan, Final residual = nan\n")
+
+
+def test_a_stall_is_two_windows_with_less_than_a_tenth_gained():
+    falling = [10 ** (-i / 50) for i in range(400)]  # a decade per 50 iterations
+    assert not any(stalled(falling[:n], 100) for n in range(1, 401))
+    rising_then_falling = [1e-2 * (1 + i) for i in range(150)] + [1.5 * 0.97 ** i for i in range(100)]
+    assert not stalled(rising_then_falling, 100)  # the start-up transient of a solve from rest
+    plateau = falling[:200] + [4e-4 * (1 + 0.1 * np.sin(i)) for i in range(200)]  # the stalled plan candidate
+    assert stalled(plateau, 100)
+    assert not stalled(plateau, 0) and not stalled(plateau[:199], 100)
+
+
+def test_a_solve_whose_residuals_stall_is_stopped_with_its_fields_written(tube_mesh, poiseuille, tmp_path):
+    """A target no solve reaches (1e-12) and a window of 20 iterations, short enough that the tube's transient (U's
+    residual rising fourfold after iteration 100) is a stall: simpleFoam, in parallel, is stopped through its stop
+    file and writes that iteration's fields, and the result is reported as not converged, with the stall named.
+    Its pressure drop is the converged flow's within 1 % (the residuals are below 2e-4 there)."""
+    calls = []
+    metrics = run_cfd(tube_mesh, tmp_path, CfdParams(inlet_flows_l_min={"inlet": FLOW_M3_S / L_PER_MIN},
+                                                     residual=1e-12, stall_window=20, cores=2),
+                      progress=lambda f, m: calls.append(m))
+    assert not metrics.converged and metrics.iterations < 3000
+    assert any("residuals stalled above 1e-12" in w for w in metrics.warnings), metrics.warnings
+    assert any(m.startswith("residuals stalled at iteration") for m in calls)
+    assert metrics.pressure_drop_pa == pytest.approx(poiseuille[0].pressure_drop_pa, rel=0.01)
+    assert metrics.wss_pa["vessel"].mean is not None  # the write-time monitors ran at the stop
+    assert (tmp_path / "flow.vtu").is_file()
 
 
 def test_units_velocities_in_metres_per_second_and_pressures_in_pascal(poiseuille):

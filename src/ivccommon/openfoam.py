@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import subprocess
 import time
 from collections.abc import Callable
@@ -67,14 +68,15 @@ def run_tool(tool: str, case: Path, *args: str, timeout_s: float = 3600) -> str:
 def stream_tool(command: list[str], case: Path, log_name: str, on_line: Callable[[str], None], *,
                 timeout_s: float = 6 * 3600) -> str:
     """Run ``command`` (a tool and its arguments, ``-case`` added) with its output going line by line to
-    ``on_line`` and to ``CASE/log.<log_name>``; returns the output, raises FoamError as :func:`run_tool`."""
+    ``on_line`` and to ``CASE/log.<log_name>``; returns the output, raises FoamError as :func:`run_tool`. The tool
+    runs in its own process group, killed whole when ``on_line`` raises or the time runs out (mpirun and its ranks)."""
     case = Path(case).resolve()
     log = case / f"log.{log_name}"
     deadline = time.monotonic() + timeout_s
     lines = []
     with log.open("w") as sink, subprocess.Popen([*command, "-case", str(case)], env=foam_environment(),
                                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                                  bufsize=1, cwd=case) as process:
+                                                  bufsize=1, cwd=case, start_new_session=True) as process:
         try:
             for line in process.stdout:
                 sink.write(line)
@@ -83,7 +85,7 @@ def stream_tool(command: list[str], case: Path, log_name: str, on_line: Callable
                 if time.monotonic() > deadline:
                     raise FoamError(f"{command[0]} did not finish within {timeout_s:.0f} s")
         except BaseException:
-            process.kill()
+            os.killpg(process.pid, signal.SIGKILL)  # the whole group: mpirun's ranks too, not only mpirun
             raise
         code = process.wait()
     output = "".join(lines)

@@ -423,6 +423,9 @@ class CfdParams(BaseModel):
         "pressure of 0. If every outlet is given, their sum must equal the inflow")
     residual: float = Field(1e-4, gt=0, le=1e-2, description="initial residual of p and U to stop at")
     max_iterations: int = Field(3000, ge=10, le=100000)
+    stall_window: int = Field(200, ge=0, le=100000, description="iterations: stop (not converged, fields written) "
+                              "when the larger of the p and U residuals fell by less than 10 % over this many "
+                              "iterations since the same span before; 0 never stops early")
     relaxation: float = Field(0.9, gt=0, le=1, description="under-relaxation of every SIMPLEC equation (1: none); "
                               "lower it where the solution oscillates or diverges")
     cores: int = Field(1, ge=1, le=256, description="MPI processes (decomposePar and mpirun when > 1)")

@@ -9,7 +9,9 @@ Bird–Carreau. Second-order: linear gradients (cell-limited for U), linearUpwin
 corrected Laplacians (limited to 0.5 on the few strongly non-orthogonal faces a tetrahedral mesh
 near thin wires has). SIMPLEC with a residual target on p and U. Function objects record, every
 iteration, the area-averaged pressure and the flux of each inlet and outlet (the monitored
-quantities) and, at the end, the wall shear stress on the walls.
+quantities) and, at the end, the wall shear stress on the walls. An ``abort`` function object
+watches for the file ``STOP_FILE`` in the case: once it appears, simpleFoam writes the current
+fields and ends as if it had reached its last iteration (the solver uses it when the residuals stall).
 
 Units: the polyMesh is in metres (the mesher converts once); flow rates arrive in L/min and are
 converted here, once, to m³/s. OpenFOAM's incompressible pressure is kinematic (m²/s²): the results
@@ -28,6 +30,8 @@ from ivccommon.schemas import CfdParams
 
 L_PER_MIN = 1e-3 / 60.0
 """One L/min in m³/s."""
+STOP_FILE = "STOP"
+"""Created in the case, it makes simpleFoam write its fields and end (OpenFOAM's ``abort`` function object)."""
 DEFAULT_FLOWS_L_MIN = (("renal", 0.75), ("iliac", 0.6))
 """Default inflow by a word in the inlet's name (science.md §4); any other inlet carries the infrarenal 1.2."""
 INFRARENAL_L_MIN = 1.2
@@ -158,7 +162,7 @@ def write_case(mesh_dir: Path, case: Path, params: CfdParams) -> dict[str, float
           f"endTime {params.max_iterations};\ndeltaT 1;\nwriteControl timeStep;\n"
           f"writeInterval {params.max_iterations};\npurgeWrite 0;\nwriteFormat ascii;\nwritePrecision 10;\n"
           "writeCompression off;\ntimeFormat general;\nrunTimeModifiable false;\n"
-          f"functions\n{{\n{monitored}{shear}}}\n")
+          f"functions\n{{\n{_stop_watcher(case)}{monitored}{shear}}}\n")
     write("system/fvSchemes", "dictionary",
           "ddtSchemes { default steadyState; }\n"
           "gradSchemes { default Gauss linear; grad(U) cellLimited Gauss linear 1; }\n"
@@ -178,6 +182,13 @@ def write_case(mesh_dir: Path, case: Path, params: CfdParams) -> dict[str, float
         write("system/decomposeParDict", "dictionary", f"numberOfSubdomains {params.cores};\nmethod simple;\n"
               f"simpleCoeffs {{ n (1 1 {params.cores}); delta 0.001; }}\n")
     return flows
+
+
+def _stop_watcher(case: Path) -> str:
+    """The ``abort`` function object: write and end once ``STOP_FILE`` exists. It comes first, so that the wall
+    shear monitors, which run at write times, run at that last iteration too."""
+    return (f'  stop {{ type abort; libs (utilityFunctionObjects); file "{(Path(case) / STOP_FILE).resolve()}"; '
+            "action writeNow; }\n")
 
 
 def _patch_monitor(name: str) -> str:

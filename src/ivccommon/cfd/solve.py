@@ -6,7 +6,10 @@ and residuals feed ``progress`` (its fraction: the decades the pressure residual
 to the target, or the share of the iteration budget spent, whichever is larger). Converged means the
 residual target was reached *and* the monitored pressure drop changed by less than
 ``LEVEL_TOLERANCE`` over the last tenth of the iterations.
-A divergence (a NaN residual, a floating-point exception) fails with the solver's log kept.
+A divergence (a NaN residual, a floating-point exception) fails with the solver's log kept. A stall
+(the residuals stopped falling, as on a mesh with a few bad cells, where simpleFoam would otherwise
+spend its whole budget of hours) stops the solver through the case's stop file: the fields of that
+iteration are written and reported as not converged, with the stall named in the warnings.
 Results are in SI units (Pa, m/s), lengths in mm, like the rest of the project.
 
 The solver runs on the polyhedral dual of the mesher's cells (OpenFOAM's ``polyDualMesh``, one cell
@@ -39,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ivccommon.cfd.case import write_case
+from ivccommon.cfd.case import STOP_FILE, write_case
 from ivccommon.errors import IvcError
 from ivccommon.openfoam import FoamError, parse_checkmesh, read_field, run_tool, stream_tool
 from ivccommon.progress import ProgressCallback
@@ -48,6 +51,11 @@ from ivccommon.schemas import CfdMetrics, CfdParams, WallShear
 
 DUAL_FEATURE_ANGLE_DEG = 60
 """Edges sharper than this (cap rims) stay edges of the dual mesh."""
+STALL_GAIN = 0.9
+"""Stalled: the best residual of the latest window is above this share of the best of the window before. At
+less than 10 % per 200 iterations (the default window), a decade takes over 4,000. Shorter windows mistake a
+transient for a stall: in the Poiseuille tube, U's residual rises fourfold over ~80 iterations (100 to 180)
+before falling to 1e-8, and windows of 20 and 50 iterations stopped it there (2026-12-19)."""
 LEVEL_TOLERANCE = 0.01
 """Largest relative change of the pressure drop over the last tenth of the iterations, for convergence."""
 STAGNATION_SHARE = 0.1
@@ -119,8 +127,10 @@ def run_cfd(mesh_dir: Path, out_dir: Path, params: CfdParams | None = None, *,
 
 def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
     """Run simpleFoam (in parallel when asked); the residual history {iteration: [..], p: [..], U: [..]}."""
-    history: dict[str, list] = {"iteration": [], "p": [], "U": []}
-    state = {"iteration": 0, "seen": set(), "fraction": 0.0}
+    history: dict = {"iteration": [], "p": [], "U": []}
+    state = {"iteration": 0, "seen": set(), "fraction": 0.0, "worst": []}
+    stop = case / STOP_FILE
+    stop.unlink(missing_ok=True)
 
     def on_line(line: str) -> None:
         found = ITERATION.match(line)
@@ -144,6 +154,12 @@ def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
             state["fraction"] = max(state["fraction"], _fraction_done(state["iteration"], history["p"], params))
             progress(state["fraction"],
                      f"iteration {state['iteration']}, residuals p {residual:.2e} U {history['U'][-1]:.2e}")
+            state["worst"].append(max(residual, history["U"][-1]))
+            if "stalled_at" not in history and stalled(state["worst"], params.stall_window):
+                history["stalled_at"] = state["iteration"]
+                stop.write_text(f"residuals stalled at iteration {state['iteration']}\n")
+                progress(state["fraction"], f"residuals stalled at iteration {state['iteration']}: stopping, "
+                         "the fields of this iteration are written")
         else:
             history["U"][-1] = max(history["U"][-1], residual)
 
@@ -165,6 +181,14 @@ def _solve(case: Path, params: CfdParams, progress: ProgressCallback) -> dict:
         raise
     history["converged_by_residual"] = "solution converged in" in (case / "log.simpleFoam").read_text()
     return history
+
+
+def stalled(residuals: list[float], window: int) -> bool:
+    """Whether a residual history (per iteration, the larger of p and U) stopped falling: it spans two windows and
+    the best of the latest is above ``STALL_GAIN`` times the best of the one before. ``window`` 0: never."""
+    if window <= 0 or len(residuals) < 2 * window:
+        return False
+    return min(residuals[-window:]) > STALL_GAIN * min(residuals[-2 * window:-window])
 
 
 def diverged(log: str) -> bool:
@@ -261,6 +285,8 @@ def _metrics(case: Path, latest: str, params: CfdParams, flows: dict[str, float]
     shear = {("vessel" if k == "wall" else k): v for k, v in shear.items()}
     converged = bool(history.get("converged_by_residual")) and levelled
     reason = ("the pressure drop still changes" if history.get("converged_by_residual") else
+              f"residuals stalled above {params.residual:g} (less than {1 - STALL_GAIN:.0%} lower over "
+              f"{params.stall_window} iterations), stopped" if "stalled_at" in history else
               f"residuals above {params.residual:g}")
     warnings = [] if converged else [f"not converged: {reason} after {history['iteration'][-1]} iterations"]
     return CfdMetrics(
