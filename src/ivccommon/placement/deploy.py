@@ -141,6 +141,7 @@ _TINY = 1e-12
 BIAS_PASSES = 3  # Jacobi passes that make the smooth distance vanish at the vertices (sharp dents too)
 SMOOTHING_EDGES = 2.5  # support radius of the smooth wall distance, in median edge lengths
 _HESSIAN_STEP_MM = 1e-3  # central-difference step of the smooth distance's Hessian
+_FAR_MARGIN_MM = 0.5  # nodes certainly farther than their half size + the smoothing radius + this feel no wall
 
 
 class PlacementError(IvcError):
@@ -362,6 +363,12 @@ class WallContact:
     :meth:`set_state` with the converged positions arms the same predictor as
     :class:`~ivccommon.placement.crimp.SheathContact`: in the next evaluation the nodes then in
     contact keep their contact, two-sided.
+
+    Far nodes are skipped (most of the filter while it is still in the sheath): the distance to the wall
+    is 1-Lipschitz, so a node whose lower bound at a remembered position (the distance to the nearest
+    triangle centroid less the largest circumradius), less how far it has moved since, exceeds its half
+    size plus the smoothing radius plus ``_FAR_MARGIN_MM`` is inside the lumen with no force, exactly as
+    the full law would find. Nodes coupled through the wall's flexibility are always evaluated.
     """
 
     n_nodes: int
@@ -379,6 +386,8 @@ class WallContact:
     plane_weight: float = 0.0
     _glued: np.ndarray | None = field(default=None, repr=False)
     _last_active: np.ndarray | None = field(default=None, repr=False)
+    _far_from: np.ndarray | None = field(default=None, repr=False)  # (p, 3) where each node's bound was taken
+    _far_bound: np.ndarray | None = field(default=None, repr=False)  # (p,) mm, a lower bound of its distance there
 
     def __post_init__(self) -> None:
         self.nodes = np.asarray(self.nodes, dtype=int).reshape(-1)
@@ -408,33 +417,65 @@ class WallContact:
                           + ((fs - f_e) * d_blend * np.sign(fs))[:, None] * gs)
         return f, grad
 
-    def _law(self, points: np.ndarray, hessian_for: np.ndarray | None = None):
-        """Rigid penetration a − f (p,), ∇f (p, 3) and, for ``hessian_for`` (a mask), ∇²f (central differences of
-        the analytic gradient, step ``_HESSIAN_STEP_MM``)."""
-        f, grad = self._distance(points)
-        w = self.plane_weight if len(self.plane_points) == len(self.coupled) else 0.0
-        c = self.coupled
+    def _plane_weight(self) -> float:
+        return self.plane_weight if len(self.plane_points) == len(self.coupled) else 0.0
+
+    def _far(self, points: np.ndarray) -> np.ndarray:
+        """Which contact nodes at ``points`` are certainly inside the lumen and out of the law's reach."""
+        far = np.zeros(len(points), bool)
+        if self._far_from is None or len(self._far_from) != len(points):
+            return far
+        moved = np.linalg.norm(points - self._far_from, axis=1)
+        far = self._far_bound - moved > self.half_size + self.smooth.radius + _FAR_MARGIN_MM
+        far[self.coupled] = False
+        return far
+
+    def _remember(self, points: np.ndarray, evaluated: np.ndarray, f: np.ndarray) -> None:
+        """Take new bounds where the law was evaluated: positive inside the lumen, 0 (never far) outside."""
+        if self._far_from is None or len(self._far_from) != len(points):
+            self._far_from, self._far_bound = points.copy(), np.zeros(len(points))
+        centroid, _ = self.wall.tree.query(points[evaluated], k=1)
+        self._far_from[evaluated] = points[evaluated]
+        self._far_bound[evaluated] = np.where(f[evaluated] > 0.0, np.maximum(centroid - self.wall.max_radius, 0.0),
+                                              0.0)
+
+    def _law(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rigid penetration a − f (p,) and ∇f (p, 3) of the contact nodes at ``points``; far nodes get their
+        lower bound as f (no force) and no gradient."""
+        far = self._far(points)
+        near = ~far
+        f, grad = np.zeros(len(points)), np.zeros((len(points), 3))
+        f[far] = self._far_bound[far] if far.any() else 0.0
+        if near.any():
+            f[near], grad[near] = self._distance(points[near])
+            self._remember(points, near, f)
+        w, c = self._plane_weight(), self.coupled
         if w > 0.0 and len(c):
             plane = np.einsum("pk,pk->p", self.plane_normals, self.plane_points - points[c])
             f[c] = w * plane + (1.0 - w) * f[c]
             grad[c] = -w * self.plane_normals + (1.0 - w) * grad[c]
-        pen = self.half_size - f
+        return self.half_size - f, grad
+
+    def _hessian(self, points: np.ndarray, chosen_mask: np.ndarray) -> np.ndarray:
+        """∇²f (p, 3, 3) of the law at the ``chosen_mask`` nodes (central differences of the analytic gradient,
+        step ``_HESSIAN_STEP_MM``), zero elsewhere."""
         hess = np.zeros((len(points), 3, 3))
-        chosen_mask = hessian_for
-        if chosen_mask is not None and np.any(chosen_mask):
-            chosen = points[chosen_mask]
-            step = _HESSIAN_STEP_MM
-            shifted = np.concatenate([chosen + step * e for e in np.eye(3)] + [chosen - step * e for e in np.eye(3)])
-            _, g = self._distance(shifted)
-            q = len(chosen)
-            plus, minus = g[: 3 * q].reshape(3, q, 3), g[3 * q:].reshape(3, q, 3)
-            h = np.transpose((plus - minus) / (2.0 * step), (1, 2, 0))  # h[:, i, j] = ∂(∇f)_i/∂x_j
-            hess[chosen_mask] = 0.5 * (h + np.transpose(h, (0, 2, 1)))
-            if w > 0.0 and len(c):
-                on_plane = np.zeros(len(points), bool)
-                on_plane[c] = True
-                hess[on_plane & chosen_mask] *= 1.0 - w
-        return pen, grad, hess
+        if not np.any(chosen_mask):
+            return hess
+        chosen = points[chosen_mask]
+        step = _HESSIAN_STEP_MM
+        shifted = np.concatenate([chosen + step * e for e in np.eye(3)] + [chosen - step * e for e in np.eye(3)])
+        _, g = self._distance(shifted)
+        q = len(chosen)
+        plus, minus = g[: 3 * q].reshape(3, q, 3), g[3 * q:].reshape(3, q, 3)
+        h = np.transpose((plus - minus) / (2.0 * step), (1, 2, 0))  # h[:, i, j] = ∂(∇f)_i/∂x_j
+        hess[chosen_mask] = 0.5 * (h + np.transpose(h, (0, 2, 1)))
+        w, c = self._plane_weight(), self.coupled
+        if w > 0.0 and len(c):
+            on_plane = np.zeros(len(points), bool)
+            on_plane[c] = True
+            hess[on_plane & chosen_mask] *= 1.0 - w
+        return hess
 
     def couple(self, coupled: np.ndarray, compliance: np.ndarray, reference: np.ndarray,
                planes: tuple[np.ndarray, np.ndarray] | None = None) -> None:
@@ -493,11 +534,12 @@ class WallContact:
         if vertices is not None:
             self.wall.set_vertices(vertices)
             self.smooth.set_vertices(vertices)
+            self._far_from = None  # the bounds were of the old wall
         self._glued = glued if glued is not None and glued.any() else None
 
     def pressing(self, positions: np.ndarray) -> np.ndarray:
         """Which contact nodes press on the wall (λ > 0) at ``positions``."""
-        pen, _, _ = self._law(np.asarray(positions, dtype=float)[self.nodes])
+        pen, _ = self._law(np.asarray(positions, dtype=float)[self.nodes])
         lam, active, _ = self._forces(pen, None)
         return active & (lam > 0.0)
 
@@ -505,7 +547,7 @@ class WallContact:
         """Contact forces (p, 3) N on the contact nodes, the exact query of the current wall (where it is loaded),
         the exact penetration (mm) into it and the force magnitudes λ (N)."""
         points = np.asarray(positions, dtype=float)[self.nodes]
-        pen, grad, _ = self._law(points)
+        pen, grad = self._law(points)
         lam, active, _ = self._forces(pen, None)
         lam = np.where(active, np.maximum(lam, 0.0), 0.0)
         q = self.wall.query(points)
@@ -514,9 +556,9 @@ class WallContact:
     def __call__(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, sparse.csr_matrix]:
         points = np.asarray(positions, dtype=float)[self.nodes]
         glued, self._glued = self._glued, None
-        pen, grad, _ = self._law(points)
+        pen, grad = self._law(points)
         lam, active, m = self._forces(pen, glued)
-        _, _, hess = self._law(points, active)
+        hess = self._hessian(points, active)
         force = np.zeros((self.n_nodes, 6))
         force[self.nodes[active], :3] = lam[active, None] * grad[active]
         # diagonal blocks: − λ ∇²f for every active node, k ∇f ∇fᵀ for the uncoupled ones
