@@ -77,9 +77,10 @@ def main() -> None:
     phantom = make_phantom(args.anatomy)
     surface = build_surface(phantom.truth, SurfaceParams()).surface
     params = PlacementParams(wall=VesselWallParams(deformable=False))
-    site = placement_site(compute_centerline(phantom.truth), params)
+    design = catalog_design(args.filter)
+    site = placement_site(compute_centerline(phantom.truth), params, design)
     start = time.perf_counter()
-    placement = place_filter(surface, catalog_design(args.filter), site, params)
+    placement = place_filter(surface, design, site, params)
     placed_s = time.perf_counter() - start
     levels = []
     for size in [float(s) for s in args.sizes.split(",")]:

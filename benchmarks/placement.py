@@ -36,25 +36,24 @@ from ivccommon.pipeline import build_surface  # noqa: E402
 from ivccommon.placement.deploy import place_filter  # noqa: E402
 from ivccommon.placement.site import PlacementSite, placement_site  # noqa: E402
 from ivccommon.schemas import PlacementParams, SurfaceParams  # noqa: E402
-from ivccommon.surface.centerline import compute_centerline  # noqa: E402
+from ivccommon.surface.centerline import Centerline, compute_centerline  # noqa: E402
 from ivccommon.surface.mesh import SurfaceMesh  # noqa: E402
 from ivccommon.surface.primitives import capped_tube  # noqa: E402
 
 GOAL_SECONDS = 60.0
 
 
-def phantom_case(anatomy: str) -> tuple[SurfaceMesh, PlacementSite, dict]:
-    """The phantom's flow-ready surface and the default site on its truth centerline (and how long they took)."""
+def phantom_case(anatomy: str) -> tuple[SurfaceMesh, Centerline, dict]:
+    """The phantom's flow-ready surface and its truth centerline (and how long they took)."""
     start = time.perf_counter()
     phantom = make_phantom(anatomy)
     made = time.perf_counter()
     surface = build_surface(phantom.truth, SurfaceParams()).surface
     built = time.perf_counter()
     centerline = compute_centerline(phantom.truth)
-    site = placement_site(centerline, PlacementParams())
     done = time.perf_counter()
-    return surface, site, {"phantom_s": round(made - start, 3), "surface_s": round(built - made, 3),
-                           "centerline_and_site_s": round(done - built, 3), "triangles": int(len(surface.faces))}
+    return surface, centerline, {"phantom_s": round(made - start, 3), "surface_s": round(built - made, 3),
+                           "centerline_s": round(done - built, 3), "triangles": int(len(surface.faces))}
 
 
 def summary(result) -> dict:
@@ -99,7 +98,8 @@ def main() -> None:
                           "triangles": int(len(tube.faces)), **summary(placement.result)}
     print("tube_24mm", cases["tube_24mm"], flush=True)
 
-    surface, site, preparation = phantom_case(args.anatomy)
+    surface, centerline, preparation = phantom_case(args.anatomy)
+    site = placement_site(centerline, params, design)
     seconds, placement = median_seconds(lambda: place_filter(surface, design, site, params), repeats=args.repeats)
     cases[f"phantom_{args.anatomy}"] = {"seconds": round(seconds, 3), "within_goal": seconds < GOAL_SECONDS,
                                         "preparation": preparation, "apex_mm": placement.result.apex_mm,

@@ -31,6 +31,7 @@ from placement import phantom_case, summary  # noqa: E402
 from ivccommon.devices import catalog_design, catalog_names  # noqa: E402
 from ivccommon.imaging.phantom import ALL_ANATOMIES  # noqa: E402
 from ivccommon.placement.deploy import crimp_for_placement, place_filter  # noqa: E402
+from ivccommon.placement.site import placement_site  # noqa: E402
 from ivccommon.schemas import PlacementParams, VesselWallParams  # noqa: E402
 
 
@@ -52,8 +53,7 @@ def main() -> None:
         try:
             vessels[anatomy] = phantom_case(anatomy)[:2]
             payload["vessels"][anatomy] = {"ok": True, "seconds": round(time.perf_counter() - start, 2),
-                                           "triangles": int(len(vessels[anatomy][0].faces)),
-                                           "site_warnings": vessels[anatomy][1].warnings}
+                                           "triangles": int(len(vessels[anatomy][0].faces))}
         except Exception as error:  # the surface or the site: reported, the anatomy skipped
             payload["vessels"][anatomy] = {"ok": False, "error": f"{type(error).__name__}: {error}"}
         print(anatomy, payload["vessels"][anatomy], flush=True)
@@ -74,9 +74,11 @@ def main() -> None:
             if anatomy not in vessels or crimped is None:
                 case.update(ok=False, error="no vessel" if anatomy not in vessels else "no crimp")
             else:
-                surface, site = vessels[anatomy]
+                surface, centerline = vessels[anatomy]
                 start = time.perf_counter()
                 try:
+                    site = placement_site(centerline, params, design)
+                    case["site_warnings"] = site.warnings
                     result = place_filter(surface, design, site, params, crimped=crimped).result
                     case.update(ok=True, seconds=round(time.perf_counter() - start, 2), **summary(result))
                 except Exception as error:

@@ -95,9 +95,10 @@ def _placed(anatomy: str, surface, filter_name: str) -> tuple:
     from ivccommon.surface.centerline import compute_centerline
 
     params = PlacementParams(wall=VesselWallParams(deformable=False))
-    site = placement_site(compute_centerline(make_phantom(anatomy).truth), params)
+    design = catalog_design(filter_name)
+    site = placement_site(compute_centerline(make_phantom(anatomy).truth), params, design)
     start = time.perf_counter()
-    placement = place_filter(surface, catalog_design(filter_name), site, params)
+    placement = place_filter(surface, design, site, params)
     result = placement.result
     return placement.deployed, {"placement_s": round(time.perf_counter() - start, 1), "tilt_deg": result.tilt_deg,
                                 "max_wall_penetration_mm": result.max_wall_penetration_mm,

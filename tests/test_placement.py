@@ -11,6 +11,10 @@ Acceptance (tolerances where they are checked):
   0.05 mm, and the legs press harder than on the yielding wall;
 - an oval 26 × 16 mm tube: the legs press unevenly by a clear margin (spread > 10 % of the mean), and the
   result says so (``asymmetric``, a warning);
+- the default site's axis in the retroaortic phantom follows the vein over the G2X-like's length: its far
+  end stays more than 8 mm from the wall (the tangent at the apex, bent by the renal junction, put it in
+  the wall), the axis within 2° of the chord from the apex to the centerline a device length below, and a
+  deliberate tilt is measured against that axis to 0.01°;
 - bad input is refused before any long solve, a solve that fails names its step;
 - the contact law's tangent matches finite differences (rigid and compliant wall).
 
@@ -41,8 +45,11 @@ from ivccommon.placement.deploy import (
     place_filter,
     write_placement,
 )
-from ivccommon.placement.site import PlacementSite
-from ivccommon.schemas import PlacementParams, PlacementResult, VesselWallParams
+from ivccommon.imaging.phantom import make_phantom
+from ivccommon.pipeline import build_surface
+from ivccommon.placement.site import PlacementSite, placement_site
+from ivccommon.schemas import PlacementParams, PlacementResult, SurfaceParams, VesselWallParams
+from ivccommon.surface.centerline import compute_centerline, infrarenal_path
 from ivccommon.surface.mesh import SurfaceMesh, read_surface
 from ivccommon.surface.primitives import capped_tube
 
@@ -260,6 +267,24 @@ def test_fit_against_the_indication_is_warned(design):
     assert any("below the device's indicated minimum" in w for w in narrow.warnings)
     fine = check_site(capped_tube(11.0), design, centred_site(), PlacementParams())
     assert fine.warnings == [] and fine.minor_mm == pytest.approx(22.0, abs=0.2)
+
+
+def test_the_default_axis_follows_the_vein_over_the_device_length(design):
+    phantom = make_phantom("retroaortic")
+    surface = build_surface(phantom.truth, SurfaceParams()).surface
+    centerline = compute_centerline(phantom.truth)
+    site = placement_site(centerline, PlacementParams(), design)
+    check = check_site(surface, design, site, PlacementParams())
+    assert check.narrowest_mm > 8.0  # 0.0 with the tangent at the apex
+    _, path, _, _ = infrarenal_path(centerline)
+    length = design_facts(design).length_mm
+    below = path[np.argmin(np.abs(np.linalg.norm(path - site.apex_mm, axis=1) - length))]
+    chord = (below - site.apex_mm) / np.linalg.norm(below - site.apex_mm)
+    assert np.degrees(np.arccos(np.dot(chord, site.axis))) < 2.0
+    assert np.allclose(site.axis, site.centerline_tangent)
+    tilted = placement_site(centerline, PlacementParams(tilt_deg=10.0), design)
+    angle = np.degrees(np.arccos(np.dot(tilted.axis, tilted.centerline_tangent)))
+    assert angle == pytest.approx(10.0, abs=0.01)
 
 
 def test_bad_sites_and_surfaces_are_refused(design, tubes):

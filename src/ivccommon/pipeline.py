@@ -112,7 +112,7 @@ def place(vessel: SurfaceMesh, centerline: Centerline | None, measurements: Vess
     """
     from ivccommon.placement.deploy import place_filter
 
-    site = placement_site(centerline, params)
+    site = placement_site(centerline, params, design)
     facts = design_facts(design)
     warnings = fit_warnings(site, measurements, device_length_mm=facts.length_mm,
                             indicated_mm=tuple(design.indicated_caval_diameter_mm))

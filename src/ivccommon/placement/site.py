@@ -2,9 +2,13 @@
 
 By default the apex sits on the infrarenal centerline ``below_renal_mm`` below the inferior edge of
 the lowest renal vein (clinical practice: apex just below the renals), and the device axis (apex →
-legs, the device's +z) follows the centerline downwards, averaged over ±5 mm. An explicit apex and
-axis override this. A deliberate tilt turns the axis about a line perpendicular to it (towards the
-patient's anterior, -y, unless the axis is itself anterior).
+legs, the device's +z) is the line fitted to the centerline from the apex down over the device's
+length: the vein's axis where the filter will lie, which is also what its tilt is measured against.
+A tangent of the centerline at the apex alone would follow the bend where a renal vein joins and,
+in the retroaortic phantom, tip a 47 mm device into the wall at its far end. An explicit apex and
+axis override the default (the tilt is then measured against the line fitted below the centerline
+point nearest the apex). A deliberate tilt turns the axis about a line perpendicular to it (towards
+the patient's anterior, -y, unless the axis is itself anterior).
 """
 
 from __future__ import annotations
@@ -13,11 +17,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ivccommon.devices.model import FilterDesign, design_facts
 from ivccommon.errors import InvalidInputError
 from ivccommon.schemas import PlacementParams, VesselMeasurements
 from ivccommon.surface.centerline import Centerline, infrarenal_path
 
-TANGENT_HALF_WINDOW_MM = 5.0
+MIN_FIT_LENGTH_MM = 10.0
+"""The centerline's direction is fitted over at least this length (mm)."""
+FIT_STEP_MM = 1.0
 
 
 @dataclass(frozen=True)
@@ -31,8 +38,10 @@ class PlacementSite:
     warnings: list[str] = field(default_factory=list)
 
 
-def placement_site(centerline: Centerline | None, params: PlacementParams) -> PlacementSite:
-    """The apex and axis for ``params`` on the patient's infrarenal centerline (None: only an explicit site)."""
+def placement_site(centerline: Centerline | None, params: PlacementParams, design: FilterDesign) -> PlacementSite:
+    """The apex and axis of ``design`` for ``params`` on the patient's infrarenal centerline (None: only an explicit
+    site)."""
+    device_length_mm = design_facts(design).length_mm
     if centerline is None:
         path, warnings = None, ["no centerline: the tilt is measured against the given axis"]
     else:
@@ -40,7 +49,8 @@ def placement_site(centerline: Centerline | None, params: PlacementParams) -> Pl
     if params.apex_mm is not None:
         apex = np.asarray(params.apex_mm, dtype=float)
         axis = _unit(np.asarray(params.axis, dtype=float))
-        tangent = _tangent_near(path, apex) if path is not None else axis
+        tangent = (_fitted_direction(path, _arc(path)[int(np.argmin(np.linalg.norm(path - apex, axis=1)))],
+                                     device_length_mm) if path is not None else axis)
         if float(np.dot(tangent, axis)) < 0:
             tangent = -tangent
         landing = None
@@ -54,8 +64,7 @@ def placement_site(centerline: Centerline | None, params: PlacementParams) -> Pl
                 f"the apex {params.below_renal_mm:g} mm below the renal veins would lie below the iliac confluence: "
                 f"the infrarenal IVC is only {s[-1]:.0f} mm long")
         apex = _point_at(path, s, s_apex)
-        tangent = -_unit(_point_at(path, s, s_apex + TANGENT_HALF_WINDOW_MM)
-                         - _point_at(path, s, s_apex - TANGENT_HALF_WINDOW_MM))
+        tangent = _fitted_direction(path, s_apex, device_length_mm)
         axis = tangent
         landing = float(s_apex)
     if params.tilt_deg:
@@ -92,10 +101,18 @@ def _tilted(axis: np.ndarray, degrees: float) -> np.ndarray:
     return _unit(axis * np.cos(angle) + np.cross(hinge, axis) * np.sin(angle))
 
 
-def _tangent_near(path: np.ndarray, point: np.ndarray) -> np.ndarray:
+def _fitted_direction(path: np.ndarray, s_apex: float, length_mm: float) -> np.ndarray:
+    """Unit direction, downwards (towards the confluence, ``path`` running upwards from it), of the least-squares line
+    through the centerline from arc length ``s_apex`` down over ``length_mm`` (at least MIN_FIT_LENGTH_MM, half of
+    it above the apex while the device is that short, and within the path)."""
     s = _arc(path)
-    k = int(np.argmin(np.linalg.norm(path - point, axis=1)))
-    return -_unit(_point_at(path, s, s[k] + TANGENT_HALF_WINDOW_MM) - _point_at(path, s, s[k] - TANGENT_HALF_WINDOW_MM))
+    reach = max(length_mm, MIN_FIT_LENGTH_MM)
+    top = min(s[-1], s_apex + max(0.0, MIN_FIT_LENGTH_MM - length_mm) / 2)
+    bottom = max(0.0, top - reach)
+    steps = max(3, round((top - bottom) / FIT_STEP_MM) + 1)
+    samples = np.array([_point_at(path, s, q) for q in np.linspace(bottom, top, steps)])
+    direction = np.linalg.svd(samples - samples.mean(axis=0), full_matrices=False)[2][0]
+    return _unit(direction if np.dot(direction, samples[0] - samples[-1]) > 0 else -direction)
 
 
 def _arc(points: np.ndarray) -> np.ndarray:
