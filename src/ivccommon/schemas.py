@@ -510,7 +510,8 @@ class PlacementResult(BaseModel):
     site_apex_mm: Point3 = Field(description="apex of the site the filter was released at, LPS mm")
     axis: Point3 = Field(description="deployed device axis: apex → centroid of the leg tips (unit)")
     site_axis: Point3 = Field(description="device axis at release (unit)")
-    centerline_tangent: Point3 = Field(description="local centerline direction the tilt is measured against (unit)")
+    centerline_tangent: Point3 = Field(description="direction of the centerline over the device's length, which the "
+                                   "tilt is measured against (unit)")
     tilt_deg: float = Field(description="angle between the deployed device axis and the local centerline, deg")
     tilt_from_site_axis_deg: float = Field(description="angle between the deployed and the released axis, deg")
     apex_shift_mm: float = Field(description="distance the apex moved from the site apex after detaching, mm")

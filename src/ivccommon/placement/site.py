@@ -29,7 +29,8 @@ FIT_STEP_MM = 1.0
 
 @dataclass(frozen=True)
 class PlacementSite:
-    """Apex (mm), unit device axis (apex → legs), the local centerline direction and the room below."""
+    """Apex (mm), unit device axis (apex → legs), the centerline's direction over the device's length, the room
+    below."""
 
     apex_mm: np.ndarray
     axis: np.ndarray
