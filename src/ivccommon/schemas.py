@@ -512,7 +512,7 @@ class PlacementResult(BaseModel):
     site_axis: Point3 = Field(description="device axis at release (unit)")
     centerline_tangent: Point3 = Field(description="direction of the centerline over the device's length, which the "
                                    "tilt is measured against (unit)")
-    tilt_deg: float = Field(description="angle between the deployed device axis and the local centerline, deg")
+    tilt_deg: float = Field(description="angle of the deployed device axis to the centerline over its length, deg")
     tilt_from_site_axis_deg: float = Field(description="angle between the deployed and the released axis, deg")
     apex_shift_mm: float = Field(description="distance the apex moved from the site apex after detaching, mm")
     max_wall_penetration_mm: float = Field(description="deepest crossing of the (deformed) wall by any wire surface, "
