@@ -265,7 +265,7 @@ def _kind(result: dict) -> str:
 
 def _capture_chart(ranking: list[PlanRanking], path: Path) -> Path:
     """A PNG of each candidate's mean capture efficiency (%), best ranked on top."""
-    figure, axis = plt.subplots(figsize=(6.5, 1.0 + 0.45 * len(ranking)))
+    figure, axis = plt.subplots(figsize=(8.5, 1.2 + 0.45 * len(ranking)))
     shares = [(row.capture_efficiency or 0.0) * 100 for row in ranking][::-1]
     axis.barh(range(len(ranking)), shares, color="tab:red")
     axis.set_yticks(range(len(ranking)), [f"{_place(row)}{row.filter}, {row.position}" for row in ranking][::-1])
@@ -273,7 +273,7 @@ def _capture_chart(ranking: list[PlanRanking], path: Path) -> Path:
         text = f"{shares[y]:.0f} %" if row.capture_efficiency is not None else "no capture" if row.rank else "failed"
         axis.text(shares[y] + 1, y, text, va="center", fontsize=8)
     axis.set_xlim(0, 110)
-    axis.set_xlabel("captured, % of released clots (mean over clot kinds)")
+    axis.set_xlabel("captured, % of released clots\n(mean over clot kinds)")
     axis.set_title("capture efficiency per candidate")
     figure.tight_layout()
     return _save(figure, path)
