@@ -34,7 +34,9 @@ import pytest
 from ivccommon.devices import catalog_design, design_facts
 from ivccommon.devices.export import deployed_design_surface, design_surface
 from ivccommon.errors import InvalidInputError
+from ivccommon.imaging.phantom import make_phantom
 from ivccommon.meshing.filter import load_deployed
+from ivccommon.pipeline import build_surface
 from ivccommon.placement.deploy import (
     PlacementError,
     SmoothWall,
@@ -45,8 +47,6 @@ from ivccommon.placement.deploy import (
     place_filter,
     write_placement,
 )
-from ivccommon.imaging.phantom import make_phantom
-from ivccommon.pipeline import build_surface
 from ivccommon.placement.site import PlacementSite, placement_site
 from ivccommon.schemas import PlacementParams, PlacementResult, SurfaceParams, VesselWallParams
 from ivccommon.surface.centerline import compute_centerline, infrarenal_path
