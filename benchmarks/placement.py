@@ -53,7 +53,7 @@ def phantom_case(anatomy: str) -> tuple[SurfaceMesh, Centerline, dict]:
     centerline = compute_centerline(phantom.truth)
     done = time.perf_counter()
     return surface, centerline, {"phantom_s": round(made - start, 3), "surface_s": round(built - made, 3),
-                           "centerline_s": round(done - built, 3), "triangles": int(len(surface.faces))}
+                                 "centerline_s": round(done - built, 3), "triangles": int(len(surface.faces))}
 
 
 def summary(result) -> dict:

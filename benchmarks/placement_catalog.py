@@ -54,7 +54,7 @@ def main() -> None:
             vessels[anatomy] = phantom_case(anatomy)[:2]
             payload["vessels"][anatomy] = {"ok": True, "seconds": round(time.perf_counter() - start, 2),
                                            "triangles": int(len(vessels[anatomy][0].faces))}
-        except Exception as error:  # the surface or the site: reported, the anatomy skipped
+        except Exception as error:  # the surface or the centerline: reported, the anatomy skipped
             payload["vessels"][anatomy] = {"ok": False, "error": f"{type(error).__name__}: {error}"}
         print(anatomy, payload["vessels"][anatomy], flush=True)
 

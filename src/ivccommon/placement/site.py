@@ -25,6 +25,7 @@ from ivccommon.surface.centerline import Centerline, infrarenal_path
 MIN_FIT_LENGTH_MM = 10.0
 """The centerline's direction is fitted over at least this length (mm)."""
 FIT_STEP_MM = 1.0
+"""Spacing of the centerline samples the line is fitted to (mm)."""
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,12 @@ def placement_site(centerline: Centerline | None, params: PlacementParams, desig
     if params.apex_mm is not None:
         apex = np.asarray(params.apex_mm, dtype=float)
         axis = _unit(np.asarray(params.axis, dtype=float))
-        tangent = (_fitted_direction(path, _arc(path)[int(np.argmin(np.linalg.norm(path - apex, axis=1)))],
-                                     device_length_mm) if path is not None else axis)
+        if path is None:
+            tangent = axis
+        else:
+            s = _arc(path)
+            nearest = int(np.argmin(np.linalg.norm(path - apex, axis=1)))
+            tangent = _fitted_direction(path, s, s[nearest], device_length_mm)
         if float(np.dot(tangent, axis)) < 0:
             tangent = -tangent
         landing = None
@@ -65,7 +70,7 @@ def placement_site(centerline: Centerline | None, params: PlacementParams, desig
                 f"the apex {params.below_renal_mm:g} mm below the renal veins would lie below the iliac confluence: "
                 f"the infrarenal IVC is only {s[-1]:.0f} mm long")
         apex = _point_at(path, s, s_apex)
-        tangent = _fitted_direction(path, s_apex, device_length_mm)
+        tangent = _fitted_direction(path, s, s_apex, device_length_mm)
         axis = tangent
         landing = float(s_apex)
     if params.tilt_deg:
@@ -102,11 +107,10 @@ def _tilted(axis: np.ndarray, degrees: float) -> np.ndarray:
     return _unit(axis * np.cos(angle) + np.cross(hinge, axis) * np.sin(angle))
 
 
-def _fitted_direction(path: np.ndarray, s_apex: float, length_mm: float) -> np.ndarray:
-    """Unit direction, downwards (towards the confluence, ``path`` running upwards from it), of the least-squares line
-    through the centerline from arc length ``s_apex`` down over ``length_mm`` (at least MIN_FIT_LENGTH_MM, half of
-    it above the apex while the device is that short, and within the path)."""
-    s = _arc(path)
+def _fitted_direction(path: np.ndarray, s: np.ndarray, s_apex: float, length_mm: float) -> np.ndarray:
+    """Unit direction, downwards (towards the confluence, ``path`` running upwards from it, ``s`` its arc lengths),
+    of the least-squares line through the centerline from arc length ``s_apex`` down over ``length_mm``. A device
+    shorter than MIN_FIT_LENGTH_MM gets that length, centred on it; the fit stays within the path."""
     reach = max(length_mm, MIN_FIT_LENGTH_MM)
     top = min(s[-1], s_apex + max(0.0, MIN_FIT_LENGTH_MM - length_mm) / 2)
     bottom = max(0.0, top - reach)
