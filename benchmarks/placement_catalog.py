@@ -1,7 +1,7 @@
 """Every catalog design placed in every phantom anatomy with default settings (no manual tuning).
 
     .venv/bin/python benchmarks/placement_catalog.py [--designs g2x-like,...] [--anatomies idealized,...]
-                                                     [--rigid]
+                                                     [--rigid] [--case-timeout-s 600] [--results NAME]
 
 For each anatomy of :data:`ivccommon.imaging.phantom.ALL_ANATOMIES`: ``make_phantom(anatomy)`` →
 :func:`ivccommon.pipeline.build_surface` of the truth label → ``compute_centerline(truth)`` →
@@ -10,14 +10,17 @@ the lowest renal vein, 3 mm sheath, elastic wall; ``--rigid`` for a rigid wall).
 once (:func:`~ivccommon.placement.deploy.crimp_for_placement`) and placed in every anatomy
 (:func:`~ivccommon.placement.deploy.place_filter`). Per case: success or the error (type and message),
 tilt, penetration, min/max leg force, wall displacement, warnings and the time. Results go to
-benchmarks/results/placement_catalog.json, rewritten after every case (a long run can be read while
-it goes on).
+benchmarks/results/placement_catalog.json (``--results NAME``: NAME.json, for runs side by side),
+rewritten after every case (a long run can be read while it goes on). A case still running after
+``--case-timeout-s`` is stopped and recorded as timed out (a placement the service could not return
+in reasonable time is a failure too).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 import traceback
@@ -40,11 +43,15 @@ def main() -> None:
     parser.add_argument("--designs", default=",".join(catalog_names()))
     parser.add_argument("--anatomies", default=",".join(ALL_ANATOMIES))
     parser.add_argument("--rigid", action="store_true", help="a rigid vessel wall instead of the elastic one")
+    parser.add_argument("--case-timeout-s", type=int, default=600, help="stop a case after this many seconds")
+    parser.add_argument("--results", default="placement_catalog", help="results file name (without .json)")
     args = parser.parse_args()
+    signal.signal(signal.SIGALRM, _time_out)
     params = PlacementParams(wall=VesselWallParams(deformable=not args.rigid))
     designs = [d for d in args.designs.split(",") if d]
     anatomies = [a for a in args.anatomies.split(",") if a]
     payload: dict = {"params": params.model_dump(mode="json"), "designs": designs, "anatomies": anatomies,
+                     "case_timeout_s": args.case_timeout_s,
                      "vessels": {}, "crimps": {}, "cases": []}
 
     vessels = {}
@@ -76,6 +83,7 @@ def main() -> None:
             else:
                 surface, centerline = vessels[anatomy]
                 start = time.perf_counter()
+                signal.alarm(args.case_timeout_s)
                 try:
                     site = placement_site(centerline, params, design)
                     case["site_warnings"] = site.warnings
@@ -85,11 +93,17 @@ def main() -> None:
                     case.update(ok=False, seconds=round(time.perf_counter() - start, 2),
                                 error=f"{type(error).__name__}: {error}",
                                 where=traceback.format_exc(limit=-2).splitlines()[-3:])
+                finally:
+                    signal.alarm(0)
             payload["cases"].append(case)
             print({k: v for k, v in case.items() if k not in ("warnings", "phases_s", "where")}, flush=True)
             payload["succeeded"] = sum(1 for c in payload["cases"] if c.get("ok"))
-            save("placement_catalog", payload)
-    print(f"written {save('placement_catalog', payload)}")
+            save(args.results, payload)
+    print(f"written {save(args.results, payload)}")
+
+
+def _time_out(signum, frame) -> None:
+    raise TimeoutError("the case ran longer than --case-timeout-s")
 
 
 if __name__ == "__main__":

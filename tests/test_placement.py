@@ -38,6 +38,7 @@ from ivccommon.imaging.phantom import make_phantom
 from ivccommon.meshing.filter import load_deployed
 from ivccommon.pipeline import build_surface
 from ivccommon.placement.deploy import (
+    WALL_STALL_ITERATIONS,
     PlacementError,
     SmoothWall,
     WallContact,
@@ -45,6 +46,7 @@ from ivccommon.placement.deploy import (
     check_site,
     crimp_for_placement,
     place_filter,
+    wall_iteration_stalled,
     write_placement,
 )
 from ivccommon.placement.site import PlacementSite, placement_site
@@ -175,6 +177,20 @@ def test_the_wall_iteration_converged_to_its_tolerance(placed):
         assert last["change_mm"] <= max(0.01 * last["max_wall_displacement_mm"], 0.005)
         assert result.wall_iterations == len(result.wall_history) >= 2
         assert result.apex_holder_scale == 0.0  # the hub was released completely
+
+
+def test_a_wall_iteration_at_its_floor_is_accepted_and_one_still_falling_is_not():
+    """The stall rule (deploy.wall_iteration_stalled) on the shapes of real iterations: G2X-like in the
+    duplicated phantom on 2026-12-21 fell to 0.10 mm of 6.9 mm in 13 iterations, then jittered at
+    0.10–0.20 mm for 47 more (contact nodes 47–52, leg tips sliding 0.1 mm)."""
+    falling = [4.2 * 0.7**i for i in range(30)]  # steady geometric decrease: never stalled
+    assert not any(wall_iteration_stalled(falling[:n], 6.9) for n in range(1, 31))
+    floor = [4.2, 2.7, 0.95, 0.60, 0.29, 0.16, 0.10] + [0.15, 0.12, 0.18, 0.11, 0.14, 0.20, 0.13, 0.16]
+    stalled = [n for n in range(1, len(floor) + 1) if wall_iteration_stalled(floor[:n], 6.9)]
+    assert stalled[0] == 7 + WALL_STALL_ITERATIONS  # eight iterations without a tenth's gain on 0.10 mm
+    too_far = [v * 3.0 for v in floor]  # the same floor at 0.3–0.6 mm: above 5 % of 6.9 mm (0.345 mm) at its end
+    assert not wall_iteration_stalled(too_far, 6.9)
+    assert wall_iteration_stalled(too_far, 12.0)  # …within 5 % of a larger displacement
 
 
 def test_progress_runs_through_every_phase_in_order(placed):

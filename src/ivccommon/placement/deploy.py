@@ -53,8 +53,8 @@ Procedure (:func:`place_filter`):
    contact forces, the contact surface moves to the new wall shape and the filter is solved again
    (the flexibility still in the law as the Jacobian of the coupling, the shape update relaxed by
    Aitken's factor), until the wall displacement changes by less than ``WALL_RELATIVE_TOLERANCE`` of
-   its largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices);
-   :class:`PlacementError` after ``WALL_MAX_ITERATIONS``.
+   its largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices), or it stalls
+   within ``WALL_STALL_TOLERANCE`` (warned); :class:`PlacementError` after ``WALL_MAX_ITERATIONS``.
 6. **Detach**: the holder springs are relaxed geometrically to zero (then the wall iteration once
    more), so the hub finds its own lateral position and tilt; a design that needs the holder to stay
    stable keeps the weakest spring that converged, with a warning (frictionless contact leaves the
@@ -123,6 +123,9 @@ ASYMMETRY_WARNING = 0.10  # (max − min) / mean leg force above this: the resul
 WALL_RELATIVE_TOLERANCE = 0.01
 WALL_ABSOLUTE_TOLERANCE_MM = 0.005
 WALL_MAX_ITERATIONS = 60
+WALL_STEP_LIMIT_MM = 2.0  # one wall update moves no vertex farther than this
+WALL_STALL_ITERATIONS = 8  # the change not a tenth below its smallest for this many iterations: stalled
+WALL_STALL_TOLERANCE = 0.05  # a stalled iteration is accepted at this share of the largest displacement (warned)
 FLEXIBILITY_UPDATE_MM = 2.0  # the flexibility is computed again where contact points slid farther than this
 WALL_MARGIN_MM = 12.0
 LARGE_WALL_FRACTION = 0.2  # wall displacements beyond this share of the vessel radius are flagged
@@ -1099,6 +1102,7 @@ def place_filter(
     if coupling is not None:
         deployed = coupling.iterate(deployed, lambda phase, f, m: report(phase, 0.5 + 0.5 * f, m), "detach",
                                     "free hub")
+        warnings.extend(coupling.warnings)
         if coupling.lost > 0.01:
             warnings.append(f"{100 * coupling.lost:.1f} % of the contact force fell outside the shell model of the "
                             "wall (carried rigidly)")
@@ -1124,6 +1128,17 @@ def place_filter(
     return placement
 
 
+def wall_iteration_stalled(changes: list[float], size_mm: float) -> bool:
+    """Whether a filter–wall iteration whose wall changes (mm, in order) are ``changes`` has stalled: none of
+    the last ``WALL_STALL_ITERATIONS`` fell a tenth below the smallest before them, and the last is within
+    ``WALL_STALL_TOLERANCE`` of the largest wall displacement ``size_mm``."""
+    smallest, smallest_at = math.inf, 0
+    for iteration, change in enumerate(changes, start=1):
+        if change < 0.9 * smallest:
+            smallest, smallest_at = change, iteration
+    return len(changes) - smallest_at >= WALL_STALL_ITERATIONS and changes[-1] <= WALL_STALL_TOLERANCE * size_mm
+
+
 class _WallCoupling:
     """Filter–wall coupling (module doc, step 5).
 
@@ -1140,11 +1155,16 @@ class _WallCoupling:
     :meth:`iterate`, staggered: the wall is solved under the equal and opposite contact forces at their
     current points; unless its displacement changed by less than ``WALL_RELATIVE_TOLERANCE`` of its
     largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices) since the shape the
-    filter rests on, the contact surface moves towards the new shape by Aitken's relaxation factor,
-    the reference forces with it (driven like the sheath radius, with the predictor and cutbacks); C
+    filter rests on, the contact surface moves towards the new shape by Aitken's relaxation factor
+    (no vertex farther than ``WALL_STEP_LIMIT_MM`` in one update), the reference forces with it (driven like the sheath radius, with the predictor and cutbacks); C
     stays in the law as the coupling's Jacobian, computed again when nodes start pressing outside the
     coupled set (they join) or the contact points slid farther than ``FLEXIBILITY_UPDATE_MM``. At the
     fixed point the filter rests on the wall shape its own forces make; C only speeds the iteration.
+    The iteration has a floor: a contact node more or less pressing, a leg tip sliding by a tenth of a
+    millimetre, moves a dent (on a soft wall in a narrow vein, 0.1–0.2 mm of 6–7 mm). When the change
+    has not fallen a tenth below its smallest for ``WALL_STALL_ITERATIONS`` iterations and is within
+    ``WALL_STALL_TOLERANCE`` of the largest displacement, the wall is accepted as resolved to that
+    (a warning says how far).
     """
 
     def __init__(self, check: SiteCheck, contact: WallContact, sheathed: SheathedDevice, params: PlacementParams,
@@ -1168,6 +1188,7 @@ class _WallCoupling:
         self.vertex_tree = cKDTree(self.shell_points)
         self.u = np.zeros((len(self.vertex_ids), 3))
         self.history: list[dict[str, Any]] = []
+        self.warnings: list[str] = []  # the iteration's own (a stalled iteration)
         self.lost = 0.0
         self.change = math.inf
         self.size = 0.0
@@ -1266,6 +1287,7 @@ class _WallCoupling:
         """Wall solves and filter solves until the wall displacement changes by less than the tolerance."""
         contact, base = self.contact, self.check.vertices
         omega, residual_old = 1.0, None
+        changes: list[float] = []
         for iteration in range(1, WALL_MAX_ITERATIONS + 1):
             forces, q, _, lam = contact.forces(deployed.positions)
             pressing = lam > 0.0
@@ -1296,6 +1318,17 @@ class _WallCoupling:
                    f"{stage} {iteration}, change {self.change:.4f} mm")
             if self.change <= max(WALL_RELATIVE_TOLERANCE * self.size, WALL_ABSOLUTE_TOLERANCE_MM):
                 return deployed  # the wall shape the filter rests on (its own forces' response within the tolerance)
+            changes.append(self.change)
+            if wall_iteration_stalled(changes, self.size):
+                # the iteration's floor: the wires' contact nodes jitter from one solve to the next (a node more or
+                # less pressing, a leg tip sliding by a tenth of a millimetre moves its dent)
+                entry["stalled"] = True
+                self.warnings.append(
+                    f"vein wall ({stage}): the filter–wall iteration stalled after {iteration} iterations at a change "
+                    f"of {self.change:.3f} mm ({100 * self.change / self.size:.1f} % of the largest wall displacement, "
+                    f"{self.size:.2f} mm): the deformed wall is resolved to that"
+                )
+                return deployed
             # Aitken's relaxation of the wall update (the plain fixed point oscillates: the soft wall overshoots);
             # the reference forces follow with the same factor (the wall is linear in them)
             residual = (u_new - self.u).ravel()
@@ -1304,6 +1337,10 @@ class _WallCoupling:
                 if float(delta @ delta) > 0.0:
                     omega = float(np.clip(-omega * float(residual_old @ delta) / float(delta @ delta), 0.1, 1.0))
             residual_old = residual
+            # no vertex moves farther than WALL_STEP_LIMIT_MM in one update: a stiff filter's forces on the rigid
+            # wall's shape would push the soft wall out by tens of mm, far beyond where its legs stop pressing
+            longest = float(np.linalg.norm(u_new - self.u, axis=1).max())
+            omega = min(omega, WALL_STEP_LIMIT_MM / longest) if longest > 0.0 else omega
             entry["relaxation"] = round(omega, 4)
             reference_old = contact.reference
             reference_new = reference_old + omega * (lam[coupled] - reference_old)
