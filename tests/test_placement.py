@@ -185,12 +185,13 @@ def test_a_wall_iteration_at_its_floor_is_accepted_and_one_still_falling_is_not(
     0.10–0.20 mm for 47 more (contact nodes 47–52, leg tips sliding 0.1 mm)."""
     falling = [4.2 * 0.7**i for i in range(30)]  # steady geometric decrease: never stalled
     assert not any(wall_iteration_stalled(falling[:n], 6.9) for n in range(1, 31))
-    floor = [4.2, 2.7, 0.95, 0.60, 0.29, 0.16, 0.10] + [0.15, 0.12, 0.18, 0.11, 0.14, 0.20, 0.13, 0.16]
+    jitter = [0.15, 0.12, 0.18, 0.11, 0.14, 0.20, 0.13, 0.16]
+    floor = [4.2, 2.7, 0.95, 0.60, 0.29, 0.16, 0.10] + jitter * 3
     stalled = [n for n in range(1, len(floor) + 1) if wall_iteration_stalled(floor[:n], 6.9)]
-    assert stalled[0] == 7 + WALL_STALL_ITERATIONS  # eight iterations without a tenth's gain on 0.10 mm
-    too_far = [v * 3.0 for v in floor]  # the same floor at 0.3–0.6 mm: above 5 % of 6.9 mm (0.345 mm) at its end
-    assert not wall_iteration_stalled(too_far, 6.9)
-    assert wall_iteration_stalled(too_far, 12.0)  # …within 5 % of a larger displacement
+    assert stalled[0] == 7 + WALL_STALL_ITERATIONS  # that many iterations without a tenth's gain on 0.10 mm
+    too_far = [v * 3.0 for v in floor]  # the same floor at 0.3–0.6 mm: above 3 % of 6.9 mm (0.21 mm)
+    assert not any(wall_iteration_stalled(too_far[:n], 6.9) for n in range(1, len(too_far) + 1))
+    assert wall_iteration_stalled(too_far, 25.0)  # …within 3 % of a larger displacement
 
 
 def test_progress_runs_through_every_phase_in_order(placed):
