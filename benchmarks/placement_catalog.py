@@ -9,7 +9,8 @@ For each anatomy of :data:`ivccommon.imaging.phantom.ALL_ANATOMIES`: ``make_phan
 the lowest renal vein, 3 mm sheath, elastic wall; ``--rigid`` for a rigid wall). Each design is crimped
 once (:func:`~ivccommon.placement.deploy.crimp_for_placement`) and placed in every anatomy
 (:func:`~ivccommon.placement.deploy.place_filter`). Per case: success or the error (type and message),
-tilt, penetration, min/max leg force, wall displacement, warnings and the time. Results go to
+tilt, penetration, min/max leg force, wall displacement, warnings, the time and the last progress
+message (where a failed or stopped case was). Results go to
 benchmarks/results/placement_catalog.json (``--results NAME``: NAME.json, for runs side by side),
 rewritten after every case (a long run can be read while it goes on). A case still running after
 ``--case-timeout-s`` is stopped and recorded as timed out (a placement the service could not return
@@ -87,7 +88,10 @@ def main() -> None:
                 try:
                     site = placement_site(centerline, params, design)
                     case["site_warnings"] = site.warnings
-                    result = place_filter(surface, design, site, params, crimped=crimped).result
+                    def note(fraction: float, message: str, c: dict = case) -> None:
+                        c["last_progress"] = message
+
+                    result = place_filter(surface, design, site, params, crimped=crimped, progress=note).result
                     case.update(ok=True, seconds=round(time.perf_counter() - start, 2), **summary(result))
                 except Exception as error:
                     case.update(ok=False, seconds=round(time.perf_counter() - start, 2),
