@@ -304,6 +304,19 @@ def test_the_default_axis_follows_the_vein_over_the_device_length(design):
     assert angle == pytest.approx(10.0, abs=0.01)
 
 
+def test_a_crimped_filter_longer_than_the_room_below_the_apex_is_refused_by_name():
+    """The TrapEase-like is 65.6 mm long in its 3 mm sheath (50 mm free); the retroaortic phantom's infrarenal IVC
+    runs 59.4 mm below the default apex, so the crimped far end meets the iliac carina."""
+    trapease = catalog_design("trapease-like")
+    phantom = make_phantom("retroaortic")
+    surface = build_surface(phantom.truth, SurfaceParams()).surface
+    site = placement_site(compute_centerline(phantom.truth), PlacementParams(), trapease)
+    refusal = (r"\(66 mm long in its 3 mm sheath\) does not fit the vessel at the site: it crosses the wall by "
+               r"[\d.]+ mm 6\d mm below the apex, past the iliac confluence \(59 mm below the apex\)")
+    with pytest.raises(InvalidInputError, match=refusal):
+        place_filter(surface, trapease, site, PlacementParams())
+
+
 def test_bad_sites_and_surfaces_are_refused(design, tubes):
     zero = PlacementSite(np.zeros(3), np.zeros(3), np.array([0.0, 0.0, 1.0]))
     with pytest.raises(InvalidInputError, match="zero length"):

@@ -1038,9 +1038,14 @@ def place_filter(
                           SmoothWall(check.vertices, check.wall.faces))
     crossing = contact.penetration(crimped_state.positions)
     if crossing.max() > 0.0:
+        depth = float(crimped_state.positions[nodes[int(np.argmax(crossing))], 2])  # below the apex, mm
+        where = f"{depth:.0f} mm below the apex"
+        if site.landing_length_mm is not None and depth > site.landing_length_mm:
+            where += f", past the iliac confluence ({site.landing_length_mm:.0f} mm below the apex)"
         raise InvalidInputError(
-            f"the crimped filter ({params.sheath_diameter_mm:g} mm sheath) does not fit the vessel at the site: it "
-            f"crosses the wall by {crossing.max():.2f} mm; choose another apex or axis"
+            f"the crimped filter ({crimped_state.positions[:, 2].max():.0f} mm long in its "
+            f"{params.sheath_diameter_mm:g} mm sheath) does not fit the vessel at the site: it crosses the wall by "
+            f"{crossing.max():.2f} mm {where}; choose another apex or axis"
         )
     device.model.add_external(contact)
     sheathed.damping = ViscousDamping(device.n_nodes, initial=DAMPING_FACTOR * sheathed.stiffness)
@@ -1156,10 +1161,11 @@ class _WallCoupling:
     current points; unless its displacement changed by less than ``WALL_RELATIVE_TOLERANCE`` of its
     largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices) since the shape the
     filter rests on, the contact surface moves towards the new shape by Aitken's relaxation factor
-    (no vertex farther than ``WALL_STEP_LIMIT_MM`` in one update), the reference forces with it (driven like the sheath radius, with the predictor and cutbacks); C
-    stays in the law as the coupling's Jacobian, computed again when nodes start pressing outside the
-    coupled set (they join) or the contact points slid farther than ``FLEXIBILITY_UPDATE_MM``. At the
-    fixed point the filter rests on the wall shape its own forces make; C only speeds the iteration.
+    (no vertex farther than ``WALL_STEP_LIMIT_MM`` in one update), the reference forces with it
+    (driven like the sheath radius, with the predictor and cutbacks); C stays in the law as the
+    coupling's Jacobian, computed again when nodes start pressing outside the coupled set (they join)
+    or the contact points slid farther than ``FLEXIBILITY_UPDATE_MM``. At the fixed point the filter
+    rests on the wall shape its own forces make; C only speeds the iteration.
     The iteration has a floor: a contact node more or less pressing, a leg tip sliding by a tenth of a
     millimetre, moves a dent (on a soft wall in a narrow vein, 0.1–0.2 mm of 6–7 mm). When the change
     has not fallen a tenth below its smallest for ``WALL_STALL_ITERATIONS`` iterations and is within
