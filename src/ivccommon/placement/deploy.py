@@ -1345,8 +1345,7 @@ class _WallCoupling:
             residual_old = residual
             # no vertex moves farther than WALL_STEP_LIMIT_MM in one update: a stiff filter's forces on the rigid
             # wall's shape would push the soft wall out by tens of mm, far beyond where its legs stop pressing
-            longest = float(np.linalg.norm(u_new - self.u, axis=1).max())
-            omega = min(omega, WALL_STEP_LIMIT_MM / longest) if longest > 0.0 else omega
+            omega = min(omega, WALL_STEP_LIMIT_MM / self.change)  # self.change > 0: not converged
             entry["relaxation"] = round(omega, 4)
             reference_old = contact.reference
             reference_new = reference_old + omega * (lam[coupled] - reference_old)
