@@ -787,15 +787,58 @@ class VesselWall:
         loads = sparse.csc_matrix((values.ravel(), (rows.ravel(), cols)), shape=(self.n_dofs, p))
         return loads, normals
 
-    def compliance_matrix(self, points_mm) -> np.ndarray:
-        """Normal flexibility (p, p) mm/N: entry (i, j) = normal displacement at i per unit normal load at j."""
-        loads, _ = self._unit_normal_loads(points_mm)
+    def patch_normal_loads(self, points_mm, normals, radius_mm: float) -> sparse.csc_matrix:
+        """Dof-space loads (n_dofs × p) of unit loads along ``normals`` (p, 3, unit) at the points, each spread
+        over the wall vertices within ``radius_mm`` of its point (Wendland C² weights summing to one; the nearest
+        wall vertex alone where none is that close).
+
+        A load spread over a patch stands for a length of wire pressing on the wall: a point load dents a soft
+        shell at the mesh scale. The same matrix read transposed gives the patch's mean displacement along the
+        normal.
+        """
+        radius = _positive("radius_mm", radius_mm)
+        points = _points("points_mm", points_mm)
+        normals = _points("normals", normals, len(points))
+        coords = self.surface.vertices_mm[self.wall_vertices]
+        tree = cKDTree(coords)
+        rows, cols, values = [], [], []
+        for j, (point, normal) in enumerate(zip(points, normals, strict=True)):
+            near = np.asarray(tree.query_ball_point(point, radius), dtype=np.int64)
+            if len(near) == 0:
+                near = np.asarray([tree.query(point)[1]], dtype=np.int64)
+            t = np.linalg.norm(coords[near] - point, axis=1) / radius
+            weight = np.clip(1.0 - t, 0.0, None) ** 4 * (4.0 * t + 1.0)
+            weight = weight / weight.sum() if weight.sum() > 0.0 else np.full(len(near), 1.0 / len(near))
+            rows.append((6 * near[:, None] + np.arange(3)).ravel())
+            values.append((weight[:, None] * normal[None, :]).ravel())
+            cols.append(np.full(3 * len(near), j))
+        shape = (self.n_dofs, len(points))
+        if not rows:
+            return sparse.csc_matrix(shape)
+        return sparse.csc_matrix((np.concatenate(values), (np.concatenate(rows), np.concatenate(cols))), shape=shape)
+
+    def flexibility(self, loads: sparse.csc_matrix) -> np.ndarray:
+        """Flexibility (p, p) mm/N of dof-space unit loads (n_dofs × p): entry (i, j) = the displacement load i
+        reads (loads[:, i]ᵀ u) under load j."""
         p = loads.shape[1]
-        flexibility = np.zeros((p, p))
+        out = np.zeros((p, p))
         for start in range(0, p, _COMPLIANCE_BLOCK):
             block = slice(start, min(p, start + _COMPLIANCE_BLOCK))
-            flexibility[:, block] = loads.T @ self._solve_dofs(loads[:, block].toarray())
-        return 0.5 * (flexibility + flexibility.T)
+            out[:, block] = loads.T @ self._solve_dofs(loads[:, block].toarray())
+        return 0.5 * (out + out.T)
+
+    def solve_loads(self, loads: sparse.csc_matrix, magnitudes: np.ndarray) -> np.ndarray:
+        """Vertex displacements (n, 3) mm under the dof-space unit loads (n_dofs × p) times ``magnitudes`` (p,) N."""
+        rhs = np.asarray(loads @ np.asarray(magnitudes, dtype=float).reshape(-1), dtype=float).reshape(-1, 1)
+        full = self._solve_dofs(rhs)[:, 0]
+        displacements = np.zeros_like(self.surface.vertices_mm)
+        displacements[self.wall_vertices] = full.reshape(-1, 6)[:, :3]
+        self._last_displacements = displacements
+        return displacements
+
+    def compliance_matrix(self, points_mm) -> np.ndarray:
+        """Normal flexibility (p, p) mm/N: entry (i, j) = normal displacement at i per unit normal load at j."""
+        return self.flexibility(self._unit_normal_loads(points_mm)[0])
 
     def compliance_at(self, points_mm) -> np.ndarray:
         """Local normal compliance (p,) mm/N: outward normal displacement per unit outward normal load.
