@@ -396,6 +396,26 @@ def test_the_smooth_wall_distance_matches_a_cylinder():
     assert np.abs(np.linalg.norm(gradient, axis=1) - 1.0).max() < 0.01
 
 
+def test_the_wall_distance_is_exact_far_outside_the_lumen():
+    # wires of a stiff filter go millimetres through the unyielded wall while its compliance is scaled in: their
+    # distance and closest points there decide where the wall is loaded
+    radius = 8.0
+    tube = capped_tube(radius, length_mm=60.0)
+    wall = WallSurface(tube.vertices_mm, tube.faces[tube.face_patch == 0])
+    rng = np.random.default_rng(2)
+    phi, z, depth = rng.uniform(0, 2 * np.pi, 200), rng.uniform(-10, 10, 200), rng.uniform(3.0, 10.0, 200)
+    outside = np.column_stack([(radius + depth) * np.cos(phi), (radius + depth) * np.sin(phi), z])
+    q = wall.query(outside)
+    assert np.abs(q.distance + depth).max() < 0.02  # the facets' sagitta is 0.01 mm
+    foot = np.column_stack([radius * np.cos(phi), radius * np.sin(phi), z])
+    assert np.abs(np.hypot(q.closest[:, 0], q.closest[:, 1]) - radius).max() < 0.02  # on the wall
+    assert np.linalg.norm(q.closest - foot, axis=1).max() < 0.5  # on the facet the radial foot lies on or next to
+    radial = np.column_stack([np.cos(phi), np.sin(phi), np.zeros(200)])
+    assert np.einsum("ij,ij->i", q.outward, radial).min() > 0.999
+    # far inside, only the side matters (and is right)
+    assert np.all(wall.query(np.column_stack([0.5 * np.cos(phi), 0.5 * np.sin(phi), z])).distance > 0.0)
+
+
 def test_the_deployed_surface_sweeps_moved_nodes(design):
     free = design_surface(design, segments=8)
     same = deployed_design_surface(design, design.nodes, segments=8)

@@ -248,6 +248,36 @@ def test_compliance_is_reciprocal_and_matches_solve():
     np.testing.assert_allclose(response, flexibility[:, 0], rtol=1e-8, atol=1e-12)
 
 
+def test_patch_loads_spread_one_newton_and_their_flexibility_is_what_the_wall_reads():
+    radius, length = 10.0, 60.0
+    surface = tube(radius, length, 48, 40)
+    wall = VesselWall(surface)
+    angles = np.deg2rad([10.0, 100.0, 190.0, 250.0])
+    points = np.c_[radius * np.cos(angles), radius * np.sin(angles), [20.0, 30.0, 35.0, 28.0]]
+    normals = wall.normal_at(points)
+    loads = wall.patch_normal_loads(points, normals, 3.0)
+    assert loads.shape == (wall.n_dofs, 4)
+    # each column is a unit force along its normal, shared by the vertices within 3 mm (more than one)
+    per_vertex = loads.toarray().reshape(-1, 6, 4)[:, :3, :]
+    np.testing.assert_allclose(per_vertex.sum(axis=0).T, normals, atol=1e-12)
+    carried = np.linalg.norm(per_vertex, axis=1) > 0.0
+    coords = surface.vertices_mm[wall.wall_vertices]
+    for j in range(4):
+        assert carried[:, j].sum() > 3
+        assert np.linalg.norm(coords[carried[:, j]] - points[j], axis=1).max() < 3.0
+    flexibility = wall.flexibility(loads)
+    np.testing.assert_allclose(flexibility, flexibility.T, rtol=1e-12)
+    assert np.all(np.linalg.eigvalsh(flexibility) > 0.0)
+    # the displacement under the loads times forces (N), read back by the same loads, is flexibility @ forces
+    forces = np.array([0.01, 0.02, 0.005, 0.015])
+    u = wall.solve_loads(loads, forces)
+    dofs = np.zeros(wall.n_dofs)
+    dofs.reshape(-1, 6)[:, :3] = u[wall.wall_vertices]
+    np.testing.assert_allclose(loads.T @ dofs, flexibility @ forces, rtol=1e-8)
+    # spread over a patch, a load dents the shell less than at a point (mm/N)
+    assert np.all(np.diag(flexibility) < wall.compliance_at(points))
+
+
 # --------------------------------------------------------------------------- solver, locator, surfaces
 def test_cholesky_agrees_with_superlu():
     surface = tube(10.0, 40.0, 40, 30)

@@ -53,7 +53,8 @@ Procedure (:func:`place_filter`):
    contact forces, the contact surface moves to the new wall shape and the filter is solved again
    (the flexibility still in the law as the Jacobian of the coupling, the shape update relaxed by
    Aitken's factor), until the wall displacement changes by less than ``WALL_RELATIVE_TOLERANCE`` of
-   its largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices), or it stalls
+   its largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices) and the law's wall
+   lies within ``WALL_OFFSET_TOLERANCE_MM`` of the wall shape at the pressing nodes, or it stalls
    within ``WALL_STALL_TOLERANCE`` (warned); :class:`PlacementError` after ``WALL_MAX_ITERATIONS``.
 6. **Detach**: the holder springs are relaxed geometrically to zero (then the wall iteration once
    more), so the hub finds its own lateral position and tilt; a design that needs the holder to stay
@@ -122,7 +123,8 @@ OVERSIZE_MARGIN_MM = 2.0  # vessel above the indicated maximum by more than this
 ASYMMETRY_WARNING = 0.10  # (max − min) / mean leg force above this: the result is reported asymmetric
 WALL_RELATIVE_TOLERANCE = 0.01
 WALL_ABSOLUTE_TOLERANCE_MM = 0.005
-WALL_MAX_ITERATIONS = 60
+WALL_OFFSET_TOLERANCE_MM = 0.01  # at convergence the law's wall, C (λ − λ_ref), lies within this of the wall shape
+WALL_MAX_ITERATIONS = 150  # a stiff design on the soft wall creeps to its fixed point over ~100 iterations of ~0.5 s
 WALL_STEP_LIMIT_MM = 2.0  # one wall update moves no vertex farther than this
 WALL_STALL_ITERATIONS = 15  # the change not a tenth below its smallest for this many iterations: stalled
 WALL_STALL_TOLERANCE = 0.03  # a stalled iteration is accepted at this share of the largest displacement (warned)
@@ -137,8 +139,6 @@ DETACH_CUTBACKS = 3  # a hold that cannot be relaxed further after this many hal
 HOLDER_DECADES = 8.0  # the holder is relaxed over this many decades, then to zero
 DAMPING_FACTOR = 1e-5  # damped solves start at this × the contact penalty (N/mm per node)
 _CANDIDATES = 8  # nearest triangle centroids examined per contact node
-_NEAR_MM = 2.0  # exact distances within this of the wall (plus a triangle's circumradius)
-_COARSE_FACES = 512  # triangles of the subsample that gives the side of the wall farther away
 _REGION_MARGIN_MM = 10.0  # wall triangles within this of the device's reach take part in the contact
 _TINY = 1e-12
 BIAS_PASSES = 3  # Jacobi passes that make the smooth distance vanish at the vertices (sharp dents too)
@@ -170,20 +170,18 @@ class WallQuery:
 class WallSurface:
     """Signed distance to a triangle wall (mm), positive inside the lumen (the faces' normals point out).
 
-    Near the wall (a triangle centroid within ``_NEAR_MM`` plus the largest circumradius) the distance
-    is exact: point–triangle distances to the ``_CANDIDATES`` triangles with the nearest centroids
-    (exact for a mesh of regular triangles). Farther away, where no contact can act, it is the distance
-    to the nearest of a subsample of the triangles (an upper bound), which only has to get the side
-    right. The sign is that of (c − p)·n̄, n̄ the barycentric interpolation of the area-weighted vertex
-    normals at the closest point c (a pseudo-normal, right at edges and vertices of smooth surfaces).
+    Point–triangle distances to the ``_CANDIDATES`` triangles with the nearest centroids (exact for a
+    mesh of regular triangles), at any distance: far inside the lumen only the side matters, but wires
+    of a stiff filter go millimetres through the yielding wall's undeformed surface, where the distance
+    and the closest point decide where the wall is loaded. The sign is that of (c − p)·n̄, n̄ the
+    barycentric interpolation of the area-weighted vertex normals at the closest point c (a
+    pseudo-normal, right at edges and vertices of smooth surfaces).
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
         self.faces = np.asarray(faces, dtype=np.int64)
         if len(self.faces) == 0:
             raise InvalidInputError("the vessel has no wall triangles near the filter")
-        stride = max(1, len(self.faces) // _COARSE_FACES)
-        self._coarse = np.arange(0, len(self.faces), stride)
         self.set_vertices(vertices)
 
     def set_vertices(self, vertices: np.ndarray) -> None:
@@ -198,7 +196,6 @@ class WallSurface:
         self.vertex_normals = normals / np.where(norm > 0, norm, 1.0)[:, None]
         centroids = tri.mean(axis=1)
         self.tree = cKDTree(centroids)
-        self.coarse_tree = cKDTree(centroids[self._coarse])
         self.max_radius = float(np.max(np.linalg.norm(tri - centroids[:, None, :], axis=2)))
 
     def query(self, points: np.ndarray) -> WallQuery:
@@ -207,13 +204,13 @@ class WallSurface:
         p = len(points)
         m = len(self.faces)
         k = min(_CANDIDATES, m)
-        dist_c, candidates = self.tree.query(points, k=k, distance_upper_bound=_NEAR_MM + self.max_radius)
+        _, candidates = self.tree.query(points, k=k)
         candidates = np.asarray(candidates).reshape(p, k)
-        far = candidates[:, 0] >= m
-        if far.any():
-            _, nearest = self.coarse_tree.query(points[far], k=1)
-            candidates[far] = self._coarse[np.asarray(nearest).reshape(-1)][:, None]
-        candidates = np.where(candidates >= m, candidates[:, :1], candidates)
+        return self._nearest(points, candidates)
+
+    def _nearest(self, points: np.ndarray, candidates: np.ndarray) -> WallQuery:
+        """The nearest of the candidate triangles (p, k) of each point, with the signed distance to it."""
+        p, k = candidates.shape
         tri = self.vertices[self.faces[candidates.ravel()]]
         repeated = np.repeat(points, k, axis=0)
         closest, bary = closest_points_on_triangles(repeated, tri[:, 0], tri[:, 1], tri[:, 2])
@@ -1150,18 +1147,24 @@ class _WallCoupling:
     The shell covers the wall within ``WALL_MARGIN_MM`` of the contact points of the wire nodes
     closer than ``COUPLING_GAP_MM`` to the wall at the rigid-wall release (the candidates).
 
-    :meth:`start`, monolithic and linearised: the candidates' normal flexibility C (one unit normal
-    load per contact point, :meth:`~ivccommon.placement.wall.VesselWall.compliance_matrix`) enters
-    the contact law of :class:`WallContact` on the tangent planes of the rigid law at the nodes, and
-    is scaled in from 0 (the rigid wall) to 1: filter and yielding wall solved together in Newton's
-    method. Then the wall is solved under the contact forces (each spread over ``CONTACT_PATCH_MM``)
-    and the contact surface blended from the planes to that wall shape (reference forces: these).
+    :meth:`start`, monolithic and linearised: the candidates' normal flexibility C (unit normal loads
+    at their contact points, each spread over ``CONTACT_PATCH_MM`` as the wall is loaded,
+    :meth:`~ivccommon.placement.wall.VesselWall.patch_normal_loads`) enters the contact law of
+    :class:`WallContact` on the tangent planes of the rigid law at the nodes, and is scaled in from 0
+    (the rigid wall) to 1: filter and yielding wall solved together in Newton's method. Then the wall
+    is solved under the contact forces at the very points and with the very loads C was taken for —
+    the shape whose normal displacement there is C λ, the one the filter has just met (loading the
+    wall where the wires now are instead, many millimetres through the unyielded wall, put a stiff
+    design's forces where C never saw them: responses of 30–70 mm) — and the contact surface is
+    blended from the planes to that wall shape (reference forces: these).
 
     :meth:`iterate`, staggered: the wall is solved under the equal and opposite contact forces at their
     current points; unless its displacement changed by less than ``WALL_RELATIVE_TOLERANCE`` of its
     largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices) since the shape the
-    filter rests on, the contact surface moves towards the new shape by Aitken's relaxation factor
-    (no vertex farther than ``WALL_STEP_LIMIT_MM`` in one update), the reference forces with it
+    filter rests on, and the law's wall, C (λ − λ_ref), lies within ``WALL_OFFSET_TOLERANCE_MM`` of that
+    shape at the pressing nodes (else the wires rest that far beyond the wall reported), the contact
+    surface moves towards the new shape by Aitken's relaxation factor (no vertex farther than
+    ``WALL_STEP_LIMIT_MM`` in one update), the reference forces with it
     (driven like the sheath radius, with the predictor and cutbacks); C stays in the law as the
     coupling's Jacobian, computed again when nodes start pressing outside the coupled set (they join)
     or the contact points slid farther than ``FLEXIBILITY_UPDATE_MM``. At the fixed point the filter
@@ -1208,15 +1211,19 @@ class _WallCoupling:
         return np.einsum("pv,pvk->pk", query.barycentric[which], corners)
 
     def _flexibility(self, query: WallQuery, which: np.ndarray) -> np.ndarray:
-        """Normal flexibility (mm/N) between the contact points of nodes ``which`` (on the undeformed wall); zero for
-        points off the shell. Remembers where it was computed (``flexibility_points``)."""
+        """Normal flexibility (mm/N) between the contact points of nodes ``which`` (on the undeformed wall), for
+        unit loads spread over ``CONTACT_PATCH_MM`` as the wall is loaded; zero for points off the shell.
+        Remembers where it was computed (``flexibility_points``) and the loads (``flexibility_loads``)."""
         clock = time.perf_counter()
         points = self._reference_points(query, which)
         self.flexibility_points = points
         on_shell = self.face_map[query.face[which]] >= 0
-        out = np.zeros((len(which), len(which)))
-        if on_shell.any():
-            out[np.ix_(on_shell, on_shell)] = self.shell.compliance_matrix(points[on_shell])
+        loads = self.shell.patch_normal_loads(points[on_shell], self.shell.normal_at(points[on_shell]),
+                                              CONTACT_PATCH_MM).tocoo()
+        column = np.flatnonzero(on_shell)[loads.col]
+        self.flexibility_loads = sparse.csc_matrix((loads.data, (loads.row, column)),
+                                                   shape=(self.shell.n_dofs, len(which)))
+        out = self.shell.flexibility(self.flexibility_loads)
         self.timings["wall_flexibility_s"] = round(self.timings.get("wall_flexibility_s", 0.0)
                                                    + time.perf_counter() - clock, 3)
         return out
@@ -1252,10 +1259,11 @@ class _WallCoupling:
         # (the wires go on through the unyielded wall, where its distance has no smooth extension)
         deployed = self._drive(lambda value, positions: contact.set_state(scale=value, positions=positions),
                                "compliance")
-        # 2. the wall moved to its response to these forces, the reference forces to these, the planes out
-        forces, q, _, lam = contact.forces(deployed.positions)
-        u1 = self._response(forces, q, lam)
+        # 2. the wall moved to its response to these forces, where the flexibility read it (the points the wires
+        # went through the unyielded wall from), the reference forces to these, the planes out
+        _, _, _, lam = contact.forces(deployed.positions)
         reference = lam[contact.coupled]
+        u1 = self.shell.solve_loads(self.flexibility_loads, reference)
 
         def transition(alpha: float, positions: np.ndarray | None) -> None:
             moved = base.copy()
@@ -1305,6 +1313,9 @@ class _WallCoupling:
             size_rms = float(np.sqrt(np.mean(np.sum(u_new**2, axis=1))))
             coupled = contact.coupled
             joining = np.flatnonzero(pressing & ~np.isin(np.arange(len(lam)), coupled))
+            # how far the law's wall lies beyond the wall shape the filter rests on: C (λ − λ_ref) at the pressing nodes
+            offset = contact.scale * contact.compliance @ (lam[coupled] - contact.reference)
+            offset = float(np.abs(offset[pressing[coupled]]).max(initial=0.0))
             slid = np.linalg.norm(self._reference_points(q, coupled) - self.flexibility_points, axis=1)
             slid = float(slid[pressing[coupled]].max(initial=0.0))
             entry = {
@@ -1318,11 +1329,13 @@ class _WallCoupling:
                 "contact_nodes": int(np.count_nonzero(pressing)),
                 "joined": int(len(joining)),
                 "contact_points_slid_mm": round(slid, 4),
+                "law_offset_mm": round(offset, 6),
             }
             self.history.append(entry)
             report(phase, min(iteration / WALL_MAX_ITERATIONS, 1.0),
                    f"{stage} {iteration}, change {self.change:.4f} mm")
-            if self.change <= max(WALL_RELATIVE_TOLERANCE * self.size, WALL_ABSOLUTE_TOLERANCE_MM):
+            if (self.change <= max(WALL_RELATIVE_TOLERANCE * self.size, WALL_ABSOLUTE_TOLERANCE_MM)
+                    and offset <= WALL_OFFSET_TOLERANCE_MM):
                 return deployed  # the wall shape the filter rests on (its own forces' response within the tolerance)
             changes.append(self.change)
             if wall_iteration_stalled(changes, self.size):
