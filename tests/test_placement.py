@@ -175,6 +175,7 @@ def test_the_wall_iteration_converged_to_its_tolerance(placed):
         result = placed[diameter][0].result
         last = result.wall_history[-1]
         assert last["change_mm"] <= max(0.01 * last["max_wall_displacement_mm"], 0.005)
+        assert last["law_offset_mm"] <= 0.01  # the wires rest on the wall shape reported, not beyond it
         assert result.wall_iterations == len(result.wall_history) >= 2
         assert result.apex_holder_scale == 0.0  # the hub was released completely
 
@@ -240,6 +241,23 @@ def test_outputs_are_written_and_read_back(rigid, tmp_path):
     assert np.hypot(stl.vertices_mm[:, 0], stl.vertices_mm[:, 1]).max() < 12.0 + 0.05
     assert stl.vertices_mm[:, 2].max() > 0.9 * design_facts(rigid.device.design).length_mm
     assert not list((tmp_path / "out").glob(".*"))  # no temporary files left
+
+
+# ----------------------------------------------------------------- a stiff design on the soft wall
+def test_a_cobalt_chromium_design_pushes_the_soft_wall_out_and_rests_centred(placed):
+    """The CeLect-like (0.46 mm cobalt–chromium wire, legs spread to 40 mm) in a 20 mm tube: ten times the G2X-like's
+    leg force, the 0.26 MPa wall pushed out by millimetres. Its first wall response was 69 mm before the wall was
+    loaded where the law's flexibility was taken (issue 6)."""
+    stiff = catalog_design("celect-like")
+    result = place_filter(capped_tube(10.0), stiff, centred_site(), PlacementParams()).result
+    legs = legs_of(result)
+    assert len(legs) == 4 and result.legs_in_contact == 4
+    assert result.tilt_deg < 1.0 and not result.asymmetric
+    assert result.leg_force_min_n > 5 * placed[20.0][0].result.leg_force_max_n
+    assert 3.0 < result.max_wall_displacement_mm < 10.0  # the wall yields by millimetres (warned as large)
+    assert any("beyond the small displacements" in w for w in result.warnings)
+    # the iteration stalls at its floor (warned: 0.05–0.06 mm of 6.8 mm), and the wires rest within 0.1 mm of the wall
+    assert result.max_wall_penetration_mm < 0.1
 
 
 # ----------------------------------------------------------------- oval tube
