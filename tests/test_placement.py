@@ -58,7 +58,9 @@ from ivccommon.surface.primitives import capped_tube
 DIAMETERS = (16.0, 20.0, 24.0, 28.0)
 # Known failure, issue 6 still open: on the AMD EPYC machine of 2026-12-16 the 16 mm tube's filter-wall
 # iteration needs 45 iterations and ends 0.054 mm beyond the wall with a three-lobed section (it passed on
-# 2026-12-13's machine). Not strict, so it reports when it passes again.
+# 2026-12-13's machine). Since the first wall shape is read where the flexibility was taken (bd20565) it fails on
+# every machine seen: the iteration stalls at 2.9 % with the legs pressing unevenly (asymmetry 0.37), though
+# within 0.01 mm of the wall. Not strict, so it reports when it passes again.
 SMALL_TUBE_KNOWN_FAILURE = pytest.mark.xfail(reason="16 mm tube: wall coupling not robust across machines (#6)",
                                              strict=False)
 DIAMETERS_MARKED = [pytest.param(d, marks=SMALL_TUBE_KNOWN_FAILURE) if d == 16.0 else d for d in DIAMETERS]
