@@ -1193,8 +1193,6 @@ class _WallCoupling:
         self.shell.factorise()
         self.face_map = np.full(len(check.wall.faces), -1, dtype=np.int64)
         self.face_map[keep] = np.arange(len(keep))
-        self.shell_points = check.vertices[self.vertex_ids]
-        self.vertex_tree = cKDTree(self.shell_points)
         self.u = np.zeros((len(self.vertex_ids), 3))
         self.history: list[dict[str, Any]] = []
         self.warnings: list[str] = []  # the iteration's own (a stalled iteration)
@@ -1283,18 +1281,10 @@ class _WallCoupling:
         on_wall = -forces[pressing]  # equal and opposite: the filter pushes the wall outwards
         magnitude = np.linalg.norm(on_wall, axis=1)
         self.lost = float(magnitude[~on].sum() / max(magnitude.sum(), _TINY))
-        corners = self.check.vertices[self.check.wall.faces[q.face[pressing[on]]]]
-        points = np.einsum("pv,pvk->pk", q.barycentric[pressing[on]], corners)  # on the undeformed wall
-        nodal = np.zeros_like(self.u)
-        for point, force in zip(points, on_wall[on], strict=True):
-            near = np.asarray(self.vertex_tree.query_ball_point(point, CONTACT_PATCH_MM), dtype=int)
-            if len(near) == 0:
-                near = np.asarray([self.vertex_tree.query(point)[1]], dtype=int)
-            t = np.linalg.norm(self.shell_points[near] - point, axis=1) / CONTACT_PATCH_MM
-            weight = np.clip(1.0 - t, 0.0, None) ** 4 * (4.0 * t + 1.0)
-            weight = weight / weight.sum() if weight.sum() > 0 else np.full(len(near), 1.0 / len(near))
-            nodal[near] += weight[:, None] * force
-        return self.shell.solve_nodal(nodal)
+        points = self._reference_points(q, pressing[on])  # on the undeformed wall
+        directions = on_wall[on] / np.maximum(magnitude[on], _TINY)[:, None]
+        loads = self.shell.patch_normal_loads(points, directions, CONTACT_PATCH_MM)
+        return self.shell.solve_loads(loads, magnitude[on])
 
     def iterate(self, deployed: SolverResult, report: Callable[[str, float, str], None], phase: str,
                 stage: str) -> SolverResult:

@@ -531,6 +531,7 @@ class VesselWall:
         self._centroids = centroids
         self._tree = cKDTree(centroids)
         self._max_radius = float(np.max(np.linalg.norm(tri - centroids[:, None, :], axis=2)))
+        self._vertex_tree = cKDTree(self.surface.vertices_mm[self.wall_vertices])  # wall vertices, for patch loads
 
     def _assemble(self) -> None:
         points = self.surface.vertices_mm[self.wall_vertices]
@@ -750,6 +751,10 @@ class VesselWall:
         rhs = np.zeros((self.n_dofs, 1))
         for comp in range(3):
             rhs[comp::6, 0] = forces[self.wall_vertices, comp]
+        return self._vertex_displacements(rhs)
+
+    def _vertex_displacements(self, rhs: np.ndarray) -> np.ndarray:
+        """Vertex displacements (n, 3) mm for one dof-space load (n_dofs, 1), kept for :meth:`displacement_at`."""
         full = self._solve_dofs(rhs)[:, 0]
         displacements = np.zeros_like(self.surface.vertices_mm)
         displacements[self.wall_vertices] = full.reshape(-1, 6)[:, :3]
@@ -788,9 +793,9 @@ class VesselWall:
         return loads, normals
 
     def patch_normal_loads(self, points_mm, normals, radius_mm: float) -> sparse.csc_matrix:
-        """Dof-space loads (n_dofs × p) of unit loads along ``normals`` (p, 3, unit) at the points, each spread
-        over the wall vertices within ``radius_mm`` of its point (Wendland C² weights summing to one; the nearest
-        wall vertex alone where none is that close).
+        """Dof-space loads (n_dofs × p) of unit loads along ``normals`` (p, 3, unit directions) at the points,
+        each spread over the wall vertices within ``radius_mm`` of its point (Wendland C² weights summing to one;
+        the nearest wall vertex alone where none is that close).
 
         A load spread over a patch stands for a length of wire pressing on the wall: a point load dents a soft
         shell at the mesh scale. The same matrix read transposed gives the patch's mean displacement along the
@@ -799,8 +804,7 @@ class VesselWall:
         radius = _positive("radius_mm", radius_mm)
         points = _points("points_mm", points_mm)
         normals = _points("normals", normals, len(points))
-        coords = self.surface.vertices_mm[self.wall_vertices]
-        tree = cKDTree(coords)
+        coords, tree = self.surface.vertices_mm[self.wall_vertices], self._vertex_tree
         rows, cols, values = [], [], []
         for j, (point, normal) in enumerate(zip(points, normals, strict=True)):
             near = np.asarray(tree.query_ball_point(point, radius), dtype=np.int64)
@@ -830,11 +834,7 @@ class VesselWall:
     def solve_loads(self, loads: sparse.csc_matrix, magnitudes: np.ndarray) -> np.ndarray:
         """Vertex displacements (n, 3) mm under the dof-space unit loads (n_dofs × p) times ``magnitudes`` (p,) N."""
         rhs = np.asarray(loads @ np.asarray(magnitudes, dtype=float).reshape(-1), dtype=float).reshape(-1, 1)
-        full = self._solve_dofs(rhs)[:, 0]
-        displacements = np.zeros_like(self.surface.vertices_mm)
-        displacements[self.wall_vertices] = full.reshape(-1, 6)[:, :3]
-        self._last_displacements = displacements
-        return displacements
+        return self._vertex_displacements(rhs)
 
     def compliance_matrix(self, points_mm) -> np.ndarray:
         """Normal flexibility (p, p) mm/N: entry (i, j) = normal displacement at i per unit normal load at j."""
