@@ -6,6 +6,7 @@ the small-displacement cantilever on a spring, and the fully-plastic moment of a
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -260,41 +261,74 @@ class DownwardLoad:
         return force, sparse.csr_matrix((6 * self.n_nodes, 6 * self.n_nodes))
 
 
-def test_damped_continuation_snaps_through_lees_frame_to_the_far_equilibrium():
-    """Past the limit load (1.856 N) the nearest equilibrium at 2 N lies on the far branch, 46 mm further down.
-    Halving the load step cannot get there; the damped solves of drive_parameter must, and they must end on the
-    undamped equilibrium that displacement control finds at that load (within 0.5 % of the deflection: the
-    reference is interpolated between 1 mm steps)."""
-    target = 2.0
+def lee_frame_far_deflection(load: float) -> float:
+    """Deflection (mm) of Lee's frame's loaded node on the far branch (after the snap) at ``load`` N, from
+    displacement control in 1 mm steps (interpolated)."""
     model, node = lee_frame()
     model.add_load(node, "uy", -1.0)
     path = StaticSolver(model).displacement_control(node, "uy", -93.0, n_steps=93)
     assert path.converged
     v, lam = -path.path.displacements[:, node, 1], path.path.load_factor
     far = v > 70.0  # after the snap, the load rises again
-    expected = float(np.interp(target, lam[far], v[far]))
+    return float(np.interp(load, lam[far], v[far]))
 
-    def driven(damping: bool) -> float:
-        model, node = lee_frame()
-        load, damper = DownwardLoad(model.n_nodes, node), ViscousDamping(model.n_nodes, initial=0.01)
-        model.add_external(load)
-        model.add_external(damper)
-        solver = StaticSolver(model, SolverSettings(max_iterations=12, max_cutbacks=0))
 
-        def apply(value: float, positions: np.ndarray | None) -> None:
-            load.value = value
+def drive_lee_frame(target: float, max_cutbacks: int, damping: bool) -> tuple[float, ContinuationStats, list[float]]:
+    """Lee's frame's point load driven from 0 to ``target`` N in one :func:`drive_parameter` change (Newton
+    iterations capped at 12): the deflection (mm), the stats, and the sizes of the converged changes (N), with
+    ``nan`` for every failed one, in order."""
+    model, node = lee_frame()
+    load, damper = DownwardLoad(model.n_nodes, node), ViscousDamping(model.n_nodes, initial=0.01)
+    model.add_external(load)
+    model.add_external(damper)
+    solver = StaticSolver(model, SolverSettings(max_iterations=12, max_cutbacks=0))
+    changes: list[float] = []
 
-        stats = ContinuationStats()
-        result = drive_parameter(solver, apply, 0.0, target, max_cutbacks=2, stats=stats,
-                                 failure=lambda trial, current, cutbacks, message: f"no equilibrium at {trial:.4g} N",
-                                 damping=damper if damping else None)
-        assert stats.damped >= 1
-        assert damper.coefficient == 0.0  # the damping is off again: the state is the undamped equilibrium
-        return -float(result.displacements[node, 1])
+    def apply(value: float, positions: np.ndarray | None) -> None:
+        load.value = value
+        if positions is None:  # restored after a failed change
+            changes.append(math.nan)
 
+    stats = ContinuationStats()
+    result = drive_parameter(solver, apply, 0.0, target, max_cutbacks=max_cutbacks, stats=stats,
+                             failure=lambda trial, current, cutbacks, message: f"no equilibrium at {trial:.4g} N",
+                             on_converged=lambda previous, value, result: changes.append(value - previous),
+                             damping=damper if damping else None)
+    assert damper.coefficient == 0.0  # the damping is off again: the state is the undamped equilibrium
+    return -float(result.displacements[node, 1]), stats, changes
+
+
+def test_damped_continuation_snaps_through_lees_frame_to_the_far_equilibrium():
+    """Past the limit load (1.856 N) the nearest equilibrium at 2 N lies on the far branch, 46 mm further down.
+    Halving the load step cannot get there; the damped solves of drive_parameter must, and they must end on the
+    undamped equilibrium that displacement control finds at that load (within 0.5 % of the deflection: the
+    reference is interpolated between 1 mm steps)."""
     with pytest.raises(CrimpError, match="no equilibrium at 1.8"):
-        driven(damping=False)
-    assert driven(damping=True) == pytest.approx(expected, rel=0.005)
+        drive_lee_frame(2.0, max_cutbacks=2, damping=False)
+    deflection, stats, _ = drive_lee_frame(2.0, max_cutbacks=2, damping=True)
+    assert stats.damped >= 1
+    assert deflection == pytest.approx(lee_frame_far_deflection(2.0), rel=0.005)
+
+
+@pytest.mark.parametrize("max_cutbacks", [6, 8, 12])
+def test_a_generous_halving_budget_does_not_crawl_into_the_limit_point(max_cutbacks):
+    """With more halvings allowed (8 in the placement's release), halving alone creeps towards the limit load in
+    ever smaller converged changes, each followed by a failed one, until a change too close to the singular
+    tangent cannot even be damped. Damped solves must take the snap once small changes (≤ 1/32 of the whole) have
+    failed three times, and end on the far equilibrium (0.5 %). After a halving, the next converged change is not
+    doubled at once (REGROW_AFTER)."""
+    deflection, stats, changes = drive_lee_frame(2.0, max_cutbacks=max_cutbacks, damping=True)
+    assert stats.damped == 1
+    assert stats.cutbacks <= 8
+    assert deflection == pytest.approx(lee_frame_far_deflection(2.0), rel=0.005)
+    sizes = np.array(changes)
+    checked = 0
+    for i in np.flatnonzero(np.isnan(sizes[:-2])):
+        after = sizes[i + 1 : i + 3]
+        if not np.isnan(after).any() and np.nansum(sizes[: i + 3]) < 2.0 - 1e-9:  # not capped by the target
+            assert after[1] <= after[0] * (1 + 1e-12)
+            checked += 1
+    assert checked >= 1
 
 
 # ----------------------------------------------------------------- external forces

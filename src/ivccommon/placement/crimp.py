@@ -84,6 +84,9 @@ DAMPED_EASY_ITERATIONS = 4  # a damped solve this easy halves the damping
 DAMPED_SLOW_SHARE = 0.2  # damped motion slowed to this share of its fastest: the undamped equilibrium is tried
 DAMPED_TRIAL_EVERY = 3  # ... not more often than every this many damped solves
 DAMPED_TRIAL_ITERATIONS = 10  # Newton iterations allowed to such an undamped trial
+DAMPED_BELOW_SHARE = 1.0 / 32.0  # failed changes at most this share of the whole ...
+DAMPED_AFTER_FAILURES = 3  # ... this many times in one drive: the continuation crawls, damped solves take the change
+REGROW_AFTER = 2  # after a halving, this many converged changes before the change may double again
 _AXIS_MIN_MM = 1e-9  # nodes this close to the axis have no radial direction (and are never in contact)
 
 
@@ -406,26 +409,32 @@ def drive_parameter(
     restores the value (after a failed change, the solver having restored its own state). Each change
     is one single-step :meth:`StaticSolver.load_control` at the current load factor. A change that
     does not converge is halved, up to ``max_cutbacks`` times in a row, then ``error`` is raised with
-    ``failure(trial, current, cutbacks, solver_message)``; after a converged half step the step
-    doubles again (never past ``target``). ``on_converged(previous, value, result)`` is called after
+    ``failure(trial, current, cutbacks, solver_message)``; converged changes let it grow
+    again (never past ``target``). ``on_converged(previous, value, result)`` is called after
     every converged change; ``stats`` accumulates iterations, steps and cutbacks. Returns the result
-    at ``target``.
+    at ``target``. After a halving the change doubles again only after ``REGROW_AFTER`` converged
+    changes: a change that failed once mostly fails again, and a failed change costs the solver's
+    whole iteration budget where a converged one costs a few iterations.
 
-    With ``damping`` (a :class:`ViscousDamping` in the solver's model), a change that still fails after
-    ``max_cutbacks`` halvings is taken by damped solves instead of raising
-    (:meth:`ViscousDamping.settle`): where the equilibrium
-    jumps (a snap-through, a filter sliding on the wall), halving the change does not help, but
-    letting the filter move there in several damped solves does. Only the last resort: where the
-    equilibrium is nearly neutral (a frictionless filter's tilt), damped solves may settle on another
-    equilibrium than the continuation would have reached.
+    With ``damping`` (a :class:`ViscousDamping` in the solver's model), a change is taken by damped
+    solves (:meth:`ViscousDamping.settle`) after ``max_cutbacks`` halvings, or once changes of at most
+    ``DAMPED_BELOW_SHARE`` of the whole have failed ``DAMPED_AFTER_FAILURES`` times: where the
+    equilibrium jumps (a snap-through, a filter sliding on the wall), halving does not help, the
+    changes that converge shrink towards the jump and the continuation crawls; letting the filter move
+    there in several damped solves does. Where the equilibrium is nearly neutral (a frictionless filter's tilt), damped
+    solves may settle on another equilibrium than the continuation would have reached.
     """
     h = target - current
-    failures = 0
+    small = abs(h) * DAMPED_BELOW_SHARE
+    failures, regrow, small_failures = 0, 0, 0
     while True:
         trial = target if abs(target - current - h) <= 1e-12 * max(1.0, abs(target)) else current + h
         apply(trial, solver.positions)
         result = solver.load_control(n_steps=1, load_factor=solver.load_factor)
-        if not result.converged and damping is not None and failures == max_cutbacks:
+        small_failures += int(not result.converged and abs(h) <= small)
+        if not result.converged and damping is not None and (
+                failures == max_cutbacks or small_failures >= DAMPED_AFTER_FAILURES):
+            small_failures = 0
             settled, spent, message = damping.settle(solver, lambda x, value=trial: apply(value, x))
             if stats is not None:
                 stats.iterations += spent
@@ -439,6 +448,7 @@ def drive_parameter(
             if failures > max_cutbacks:
                 raise error(failure(trial, current, failures - 1, result.message))
             h *= 0.5
+            regrow = REGROW_AFTER
             continue
         failures = 0
         if stats is not None:
@@ -449,7 +459,9 @@ def drive_parameter(
         current = trial
         if trial == target:
             return result
-        h = float(np.sign(h)) * min(2.0 * abs(h), abs(target - current))
+        growth = 1.0 if regrow > 0 else 2.0
+        regrow = max(regrow - 1, 0)
+        h = float(np.sign(h)) * min(growth * abs(h), abs(target - current))
 
 
 def check_sheath_fit(design: FilterDesign, sheath_diameter_mm: float) -> float:
