@@ -56,14 +56,6 @@ from ivccommon.surface.mesh import SurfaceMesh, read_surface
 from ivccommon.surface.primitives import capped_tube
 
 DIAMETERS = (16.0, 20.0, 24.0, 28.0)
-# Known failure, issue 6 still open: on the AMD EPYC machine of 2026-12-16 the 16 mm tube's filter-wall
-# iteration needs 45 iterations and ends 0.054 mm beyond the wall with a three-lobed section (it passed on
-# 2026-12-13's machine). Since the first wall shape is read where the flexibility was taken (bd20565) it fails on
-# every machine seen: the iteration stalls at 2.9 % with the legs pressing unevenly (asymmetry 0.37), though
-# within 0.01 mm of the wall. Not strict, so it reports when it passes again.
-SMALL_TUBE_KNOWN_FAILURE = pytest.mark.xfail(reason="16 mm tube: wall coupling not robust across machines (#6)",
-                                             strict=False)
-DIAMETERS_MARKED = [pytest.param(d, marks=SMALL_TUBE_KNOWN_FAILURE) if d == 16.0 else d for d in DIAMETERS]
 TOLERANCE_MM = 0.05
 
 
@@ -126,7 +118,7 @@ def radial_harmonics(before: SurfaceMesh, after: SurfaceMesh, z_mm: float, half_
 
 
 # ----------------------------------------------------------------- round tubes, elastic wall
-@pytest.mark.parametrize("diameter", DIAMETERS_MARKED)
+@pytest.mark.parametrize("diameter", DIAMETERS)
 def test_centred_g2x_touches_with_every_leg_and_stays_straight(placed, diameter):
     placement, _, _ = placed[diameter]
     result = placement.result
@@ -147,7 +139,7 @@ def test_leg_force_falls_as_the_vessel_widens(placed):
     assert all(a > b for a, b in zip(forces[:-1], forces[1:], strict=True)), forces
 
 
-@pytest.mark.parametrize("diameter", DIAMETERS_MARKED)
+@pytest.mark.parametrize("diameter", DIAMETERS)
 def test_the_leg_tip_cross_section_turns_six_lobed(placed, tubes, diameter):
     placement, _, _ = placed[diameter]
     legs = [m for m in placement.device.design.members if m.kind == "leg"]

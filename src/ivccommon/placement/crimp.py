@@ -585,14 +585,16 @@ def sheathe(
     supports: Callable[[DeviceBeamModel], None] | None = None,
     externals: tuple = (),
     line_search_trigger: float = math.inf,
+    backtrack_after: int | None = None,
 ) -> SheathedDevice:
     """The beam model of ``design`` (free shape) in an open sheath, ready to crimp (see the module doc).
 
     ``supports(device)`` sets the supports (default: the primary master's six dofs fixed);
     ``externals`` are further :class:`~ivccommon.placement.solver.ExternalForce` providers;
-    ``line_search_trigger`` is the solver's (see :class:`~ivccommon.placement.solver.SolverSettings`:
-    a finite value, e.g. 10, backtracks Newton steps that overshoot, as when a soft wire loses a stiff
-    contact). The sheath starts open, ``SHEATH_MARGIN_MM`` outside the free outer radius.
+    ``line_search_trigger`` and ``backtrack_after`` are the solver's (see
+    :class:`~ivccommon.placement.solver.SolverSettings`: a finite trigger, e.g. 10, backtracks Newton
+    steps that overshoot, as when a soft wire loses a stiff contact). The sheath starts open,
+    ``SHEATH_MARGIN_MM`` outside the free outer radius.
     """
     if not penalty_factor > 0:
         raise InvalidInputError(f"penalty_factor must be > 0, got {penalty_factor}")
@@ -618,7 +620,8 @@ def sheathe(
     model.add_external(sheath)
     for provider in externals:
         model.add_external(provider)
-    settings = SolverSettings(max_iterations=max_iterations, max_cutbacks=0, line_search_trigger=line_search_trigger)
+    settings = SolverSettings(max_iterations=max_iterations, max_cutbacks=0, line_search_trigger=line_search_trigger,
+                              backtrack_after=backtrack_after)
     solver = StaticSolver(model, settings)
     return SheathedDevice(design, device, solver, sheath, sheath_radius, open_radius, stiffness, int(max_cutbacks))
 

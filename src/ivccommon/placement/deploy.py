@@ -135,6 +135,7 @@ CONTACT_PATCH_MM = 3.0  # a node's contact force is spread over the wall within 
 COUPLING_GAP_MM = 6.0  # wire nodes this close to the wall are coupled through the wall's flexibility
 HOLDER_FACTOR = 10.0  # holder spring (N/mm) = this × the contact penalty; rotational × the device length²
 LINE_SEARCH_TRIGGER = 10.0  # Newton steps raising the residual tenfold are backtracked (wires leaving a contact)
+BACKTRACK_AFTER = 6  # from this Newton iteration on, every step raising the residual is (a contact cycling)
 DETACH_CUTBACKS = 3  # a hold that cannot be relaxed further after this many halvings stays (warned)
 HOLDER_DECADES = 8.0  # the holder is relaxed over this many decades, then to zero
 DAMPING_FACTOR = 1e-5  # damped solves start at this × the contact penalty (N/mm per node)
@@ -926,6 +927,7 @@ def crimp_for_placement(
         subdivide=subdivide,
         supports=supports,
         line_search_trigger=LINE_SEARCH_TRIGGER,
+        backtrack_after=BACKTRACK_AFTER,
     )
     device = sheathed.device
     master = device.primary_master

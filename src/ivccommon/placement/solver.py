@@ -212,14 +212,18 @@ class SolverSettings:
     |g(0)|. The default trigger ∞ keeps full steps unless forces become non-finite: on the
     co-rotational elastica, full steps that raise ‖r‖ tenfold still converge quadratically, and a
     trigger of 10 doubled the iteration count. A finite trigger (e.g. 10) is the option to try when
-    full steps diverge (softening laws, contact). ``target_iterations`` sets the arc-length
-    adaptation.
+    full steps diverge (softening laws, contact). From iteration ``backtrack_after`` on (None: never)
+    every step that raises ‖r_free‖ at all is backtracked: a Newton iteration that has not converged by
+    then is mostly cycling, contact nodes pressing and leaving in turn (a period-2 cycle at a constant
+    residual), and the search along the step stops it at the kink. ``target_iterations`` sets the
+    arc-length adaptation.
     """
 
     max_iterations: int = 25
     residual_tolerance: float = 1e-8
     displacement_tolerance: float = 1e-6
     line_search_trigger: float = math.inf
+    backtrack_after: int | None = None
     line_search_ratio: float = 0.8
     max_line_search: int = 5
     max_cutbacks: int = 12
@@ -527,7 +531,9 @@ class StaticSolver:
             return e1, 1.0
         r0 = float(np.linalg.norm(e0.reduced[free]))
         r1 = float(np.linalg.norm(e1.reduced[free]))
-        if np.isfinite(r1) and r1 <= self.settings.line_search_trigger * r0:
+        late = self.settings.backtrack_after is not None and k >= self.settings.backtrack_after
+        trigger = 1.0 if late else self.settings.line_search_trigger
+        if np.isfinite(r1) and r1 <= trigger * r0:
             return e1, 1.0
         eta = self.settings.line_search_ratio
         g0 = float(du[free] @ e0.reduced[free])
