@@ -366,6 +366,59 @@ def test_external_spring_gives_small_displacement_answer():
     assert result.path.iterations[-1] <= 4  # the spring's stiffness enters the tangent
 
 
+@dataclass
+class RootSpring:
+    """A grounded spring on one dof with a force like a root of its stretch: f = −F sign(y) |y|^0.4,
+    y = (x − x0) / w (N, mm). Every full Newton step on it overshoots the rest position by 1.5 times the
+    distance (y → −1.5 y): the iteration oscillates with a growing amplitude while the residual grows by only
+    1.5^0.4 = 1.18 per iteration, never tenfold."""
+
+    node: int
+    dof: int
+    force: float
+    width: float
+    rest: float
+    n_nodes: int
+    power: float = 0.4
+
+    def __call__(self, positions: np.ndarray, rotations: np.ndarray) -> tuple[np.ndarray, sparse.spmatrix]:
+        y = (positions[self.node, self.dof] - self.rest) / self.width
+        force = np.zeros((self.n_nodes, 6))
+        force[self.node, self.dof] = -self.force * math.copysign(abs(y) ** self.power, y)
+        i = 6 * self.node + self.dof
+        k = self.force / self.width * self.power * max(abs(y), 1e-12) ** (self.power - 1.0)
+        return force, sparse.csr_matrix(([k], ([i], [i])), shape=(6 * self.n_nodes, 6 * self.n_nodes))
+
+
+@pytest.mark.parametrize("backtrack_after", [None, 1, 3])
+def test_late_backtracking_stops_an_overshooting_newton_iteration(backtrack_after):
+    """A cantilever tip held by a root-law spring whose anchor jumps 3 widths away. With the placement's
+    trigger of 10 alone the full steps overshoot ever farther and the solve fails; with ``backtrack_after``,
+    from that iteration on the steps raising the residual are backtracked, and the solve ends on the
+    equilibrium k_beam x = F ((x0 − x) / w)^0.4 (to 0.1 %; a 0.3 mm deflection of a 100 mm cantilever is
+    linear)."""
+    length = 100.0
+    model, ei = cantilever(length, n_elements=10)
+    tip = model.n_nodes - 1
+    k_beam = 3.0 * ei / length**3
+    width = 0.1
+    spring = RootSpring(tip, 1, force=100.0 * k_beam * width, width=width, rest=0.0, n_nodes=model.n_nodes)
+    model.add_external(spring)
+    solver = StaticSolver(model, SolverSettings(max_iterations=40, line_search_trigger=10.0,
+                                                backtrack_after=backtrack_after))
+    spring.rest = 3.0 * width
+    result = solver.load_control(n_steps=1, load_factor=0.0)
+    if backtrack_after is None:
+        assert not result.converged
+        return
+    assert result.converged
+    lo, hi = 0.0, spring.rest  # bisection of k_beam x − F ((x0 − x) / w)^0.4, increasing in x
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if k_beam * mid < spring.force * ((spring.rest - mid) / width) ** 0.4 else (lo, mid)
+    assert result.displacements[tip, 1] == pytest.approx(0.5 * (lo + hi), rel=1e-3)
+
+
 # ----------------------------------------------------------------- rigid ties
 def hub_with_wire(length: float = 50.0, offset: float = 5.0, n_elements: int = 10) -> tuple[BeamModel, int, int, float]:
     """A hub (master node at the origin) and one wire from the hub rim at (0, offset, 0) along +x."""
