@@ -148,8 +148,17 @@ class StageContext:
             session.add(record)
 
 
+def _claim(session, job_id: str, observed: str, **values) -> bool:
+    """Set ``values`` on the job only if its state is still ``observed`` (the API may have cancelled it since it
+    was read: a plain read-modify-write would overwrite that); whether it was."""
+    claimed = session.execute(update(Job).where(Job.id == job_id, Job.state == observed).values(**values)
+                              .execution_options(synchronize_session="fetch"))
+    return claimed.rowcount == 1
+
+
 def _start(job_id: str, stage: str) -> Job | None:
-    """Mark the job running in ``stage`` and commit; None when there is nothing to run."""
+    """Mark the job running in ``stage`` and commit; None when there is nothing to run (unknown, finished,
+    cancelled meanwhile, or its process kept dying)."""
     with Session.begin() as session:
         job = session.get(Job, job_id)
         if job is None:
@@ -157,16 +166,18 @@ def _start(job_id: str, stage: str) -> Job | None:
             return None
         if job.state in FINISHED_STATES:
             return None
-        redelivered = job.state == JobState.running and job.stage == stage
-        job.stage_attempts = job.stage_attempts + 1 if redelivered else 1
-        if job.stage_attempts > MAX_STAGE_ATTEMPTS:
-            job.state, job.finished_at = JobState.failed.value, utcnow()
-            job.error = f"{stage}: the worker process died {MAX_STAGE_ATTEMPTS} times running this stage"
+        observed = job.state
+        redelivered = observed == JobState.running and job.stage == stage
+        attempts = job.stage_attempts + 1 if redelivered else 1
+        if attempts > MAX_STAGE_ATTEMPTS:
+            _claim(session, job_id, observed, state=JobState.failed.value, finished_at=utcnow(),
+                   stage_attempts=attempts,
+                   error=f"{stage}: the worker process died {MAX_STAGE_ATTEMPTS} times running this stage")
             return None
-        job.state, job.stage = JobState.running.value, stage
-        job.progress = max(job.progress, job.stages.index(stage) / len(job.stages))
-        job.message = f"{stage}: started"
-        return job
+        started = _claim(session, job_id, observed, state=JobState.running.value, stage=stage, stage_attempts=attempts,
+                         progress=max(job.progress, job.stages.index(stage) / len(job.stages)),
+                         message=f"{stage}: started")
+        return job if started else None
 
 
 def run_stage(job_id: str, stage: str, work: Callable[[StageContext], None]) -> None:
@@ -207,9 +218,9 @@ def _finish(job_id: str, state: JobState, *, error: str | None = None) -> None:
         job = session.get(Job, job_id)
         if job.state == JobState.cancelled:
             return
-        job.state, job.error, job.finished_at = state.value, error, utcnow()
-        if state == JobState.succeeded:
-            job.progress, job.message = 1.0, "done"
+        done = {"progress": 1.0, "message": "done"} if state == JobState.succeeded else {}
+        if not _claim(session, job_id, job.state, state=state.value, error=error, finished_at=utcnow(), **done):
+            return  # cancelled meanwhile
     _release_plan(job_id)
 
 
