@@ -1079,7 +1079,7 @@ def place_filter(
         warnings.append("no part of the filter touches the vessel wall: it would migrate")
     elif params.wall.deformable:
         coupling = _WallCoupling(check, contact, sheathed, params, deployed, timings)
-        deployed = coupling.start(deployed)
+        deployed = coupling.start(deployed, report)
         deployed = coupling.iterate(deployed, report, "wall", "held hub")
     report("wall", 1.0, "wall in equilibrium")
     lap("wall")
@@ -1242,8 +1242,9 @@ class _WallCoupling:
         return drive_parameter(sheathed.solver, apply, 0.0, 1.0, max_cutbacks=8, failure=self._failure(label),
                                stats=sheathed.stats, error=PlacementError, damping=sheathed.damping)
 
-    def start(self, deployed: SolverResult) -> SolverResult:
-        """Couple the candidates and scale the wall's compliance in."""
+    def start(self, deployed: SolverResult, report: Callable[[str, float, str], None]) -> SolverResult:
+        """Couple the candidates and scale the wall's compliance in (``report(phase, fraction, message)`` as each of
+        its two stages begins)."""
         contact, base = self.contact, self.check.vertices
         _, q, _, _ = contact.forces(deployed.positions)
         which = self.candidates
@@ -1255,6 +1256,7 @@ class _WallCoupling:
         planes = (points + distance[:, None] * normals, normals)
         contact.couple(which, self._flexibility(q, which), np.zeros(len(which)), planes)
         contact.set_state(scale=0.0, plane_weight=1.0)
+        report("wall", 0.0, "coupling: the wall's compliance in the contact law")
         # 1. the wall's compliance, with the contact linearised on tangent planes at the rigid-wall contact points
         # (the wires go on through the unyielded wall, where its distance has no smooth extension)
         deployed = self._drive(lambda value, positions: contact.set_state(scale=value, positions=positions),
@@ -1271,6 +1273,7 @@ class _WallCoupling:
             contact.set_state(reference=alpha * reference, vertices=moved, positions=positions,
                               plane_weight=1.0 - alpha)
 
+        report("wall", 0.0, "coupling: the wall moved to its first shape")
         deployed = self._drive(transition, "wall shape")
         self.u = u1
         return deployed
