@@ -421,8 +421,9 @@ def drive_parameter(
     ``DAMPED_BELOW_SHARE`` of the whole have failed ``DAMPED_AFTER_FAILURES`` times: where the
     equilibrium jumps (a snap-through, a filter sliding on the wall), halving does not help, the
     changes that converge shrink towards the jump and the continuation crawls; letting the filter move
-    there in several damped solves does. Where the equilibrium is nearly neutral (a frictionless filter's tilt), damped
-    solves may settle on another equilibrium than the continuation would have reached.
+    there in several damped solves does. Where the equilibrium is nearly neutral (a frictionless
+    filter's tilt), damped solves may settle on another equilibrium than the continuation would have
+    reached.
     """
     h = target - current
     small = abs(h) * DAMPED_BELOW_SHARE
