@@ -8,7 +8,8 @@ mesher sweeps the wires again from the deployed wire graph (:class:`DeployedFilt
 ``filter_deployed.json``), with the export's own sweep on a copy of the design that has a node every
 wire cell (a quarter of the thinnest section: four cells across a wire) and as many sides. The
 union's slivers are then evened out by MeshLab's isotropic remeshing to the wire cell; Gmsh's HXT
-accepts the result, where it aborts on the raw union.
+accepts the result, where it aborts on the raw union. Its fins are relaxed, and a relaxing move that makes
+the surface cross itself is taken back (:func:`_undo_crossings`).
 
 Where a wire lies on the vessel wall or crosses it (legs and hooks press into the vein), it would
 cut the prism layers, and a gap narrower than a cell between wire and wall cannot be meshed well.
@@ -36,6 +37,7 @@ from ivccommon.devices.model import DeployedFilter, FilterDesign, contact_pairs,
 from ivccommon.errors import InvalidInputError, MeshingError
 from ivccommon.meshing.layers import Obstacles, PrismLayers
 from ivccommon.schemas import RemeshParams
+from ivccommon.surface.crossings import crossings, unique_edges
 from ivccommon.surface.mesh import SurfaceMesh, to_polydata
 from ivccommon.surface.reconstruction import is_closed_manifold
 from ivccommon.surface.remeshing import remesh_isotropic
@@ -57,6 +59,9 @@ recovery refuses ("two exactly self-intersecting facets"); the real edges, the w
 rims, are 90°."""
 SHORT_EDGE_SHARE = 0.25
 """Wire-surface edges shorter than this share of the wire cell are collapsed (:func:`_without_short_edges`)."""
+UNDO_RINGS = 2
+"""A relaxing move that makes the wire surface cross itself is taken back with the moves this many edges around
+(:func:`_undo_crossings`)."""
 HUB_FILLET_CELLS = 6
 """From the second attempt on, the strips where wires leave a hub are filled out to this many wire cells
 from it (:func:`~ivccommon.devices.export.hub_fillet`)."""
@@ -235,12 +240,41 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
     fillet = HUB_FILLET_CELLS * cell_mm if attempt else None
     swept = design_surface(trimmed, segments=sides, simplify_mm=None, hub_fillet_mm=fillet)
     target = cell_mm * (1 - RETRY_SHRINK * max(attempt - 1, 0))
-    even = _without_pits(unfold(_without_short_edges(_evened(swept, target), SHORT_EDGE_SHARE * target),
-                                max_fold_deg=WIRE_FOLD_DEG))
+    plain = _without_short_edges(_evened(swept, target), SHORT_EDGE_SHARE * target)
+    even = _without_pits(_undo_crossings(plain, unfold(plain, max_fold_deg=WIRE_FOLD_DEG)))
     surface = SurfaceMesh(even.vertices_mm @ rotation.T + origin, even.faces, None, ("filter",))
     nodes = np.array(list(design.nodes.values()))  # device frame: z along the axis from the apex
     return FilterHole(surface, cell_mm, float(total), float(kept), tuple(cut), float(np.ptp(nodes[:, 2])),
                       float(np.hypot(nodes[:, 0], nodes[:, 1]).max()))
+
+
+def _undo_crossings(before: SurfaceMesh, after: SurfaceMesh) -> SurfaceMesh:
+    """``after`` (``before`` with some vertices moved) with the moves that made it cross itself taken back: the
+    moved vertices within :data:`UNDO_RINGS` edges of each crossing return to where they were, until none is
+    left or every move near one is undone (what crossed before stays, for the mesher to judge).
+
+    Relaxing a fin where wires leave a hub pulled a wire's surface through its neighbour's (10 crossing edges
+    on the G2X-like at 4 mm from its apex), and Gmsh then refused or aborted on every attempt.
+    """
+    moved = np.any(after.vertices_mm != before.vertices_mm, axis=1)
+    vertices = after.vertices_mm.copy()
+    edges = unique_edges(after.faces)
+    while moved.any():
+        crossing, triangles = crossings(after.with_vertices(vertices), moved)
+        if not len(crossing):
+            break
+        spot = np.zeros(len(vertices), bool)
+        spot[crossing.ravel()] = True
+        spot[after.faces[triangles].ravel()] = True
+        for _ring in range(UNDO_RINGS):
+            spot[edges[spot[edges[:, 0]], 1]] = True
+            spot[edges[spot[edges[:, 1]], 0]] = True
+        back = spot & moved
+        if not back.any():
+            break
+        vertices[back] = before.vertices_mm[back]
+        moved &= ~back
+    return after.with_vertices(vertices)
 
 
 def _evened(swept: SurfaceMesh, cell_mm: float) -> SurfaceMesh:
