@@ -12,6 +12,7 @@ Candidates come from VTK's static cell locator (the triangles whose bounds a seg
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 from vtkmodules.vtkCommonCore import vtkIdList
 from vtkmodules.vtkCommonDataModel import vtkStaticCellLocator
 
@@ -33,14 +34,15 @@ def crossings(surface: SurfaceMesh, near: np.ndarray | None = None) -> tuple[np.
     vertices, faces = surface.vertices_mm, surface.faces
     edges = unique_edges(faces)
     if near is not None:
-        reach = float(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1).max())
-        touching = near[faces].any(axis=1)
-        if not touching.any():
+        touching = faces[near[faces].any(axis=1)]
+        if not len(touching):
             return np.empty((0, 2), np.int64), np.empty(0, np.int64)
-        corners = vertices[faces[touching]].reshape(-1, 3)
-        low, high = corners.min(axis=0) - reach, corners.max(axis=0) + reach
+        centre = vertices[touching].mean(axis=1)
+        spread = float(np.linalg.norm(vertices[touching] - centre[:, None], axis=2).max())
         middle = 0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]])
-        edges = edges[((middle >= low) & (middle <= high)).all(axis=1)]
+        half = 0.5 * np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
+        distance, _ = cKDTree(centre).query(middle)
+        edges = edges[distance <= half + spread]  # an edge whose ball misses every touching triangle's
     locator = vtkStaticCellLocator()
     polydata = to_polydata(SurfaceMesh(vertices, faces))
     locator.SetDataSet(polydata)
