@@ -37,8 +37,8 @@ from ivccommon.devices.model import DeployedFilter, FilterDesign, contact_pairs,
 from ivccommon.errors import InvalidInputError, MeshingError
 from ivccommon.meshing.layers import Obstacles, PrismLayers
 from ivccommon.schemas import RemeshParams
-from ivccommon.surface.crossings import crossings, unique_edges
-from ivccommon.surface.mesh import SurfaceMesh, to_polydata
+from ivccommon.surface.crossings import crossings
+from ivccommon.surface.mesh import SurfaceMesh, to_polydata, unique_edges
 from ivccommon.surface.reconstruction import is_closed_manifold
 from ivccommon.surface.remeshing import remesh_isotropic
 from ivccommon.surface.smoothing import unfold

@@ -29,7 +29,7 @@ from vtkmodules.vtkCommonDataModel import vtkStaticCellLocator
 
 from ivccommon.errors import InvalidInputError
 from ivccommon.schemas import MeshParams
-from ivccommon.surface.mesh import SurfaceMesh, to_polydata
+from ivccommon.surface.mesh import SurfaceMesh, to_polydata, unique_edges
 
 THICKNESS_SLOPE = 0.25
 """Largest change of stack thickness per mm along the wall (mm/mm)."""
@@ -158,7 +158,7 @@ def grow_layers(surface: SurfaceMesh, params: MeshParams, obstacles: Obstacles |
     rims, cap_normal = _rims(surface, wall_index, local)
     levels = layer_levels_mm(params)
     full = levels[-1]
-    edges = _edges(wall_faces)
+    edges = unique_edges(wall_faces)
     direction = _inward_directions(points, wall_faces, cap_normal)
     room = None if obstacles is None else obstacles.clearance_mm(points) - gap_mm
     thickness, bad = _fitted_thickness(points, direction, wall_faces, edges, full, room)
@@ -221,10 +221,6 @@ def _rims(surface: SurfaceMesh, wall_index: int, local: np.ndarray
 
 def _directed_edges(faces: np.ndarray) -> np.ndarray:
     return np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-
-
-def _edges(faces: np.ndarray) -> np.ndarray:
-    return np.unique(np.sort(_directed_edges(faces), axis=1), axis=0)
 
 
 def _inward_directions(points: np.ndarray, faces: np.ndarray,

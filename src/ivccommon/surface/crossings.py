@@ -16,16 +16,10 @@ from scipy.spatial import cKDTree
 from vtkmodules.vtkCommonCore import vtkIdList
 from vtkmodules.vtkCommonDataModel import vtkStaticCellLocator
 
-from ivccommon.surface.mesh import SurfaceMesh, to_polydata
+from ivccommon.surface.mesh import SurfaceMesh, to_polydata, unique_edges
 
 PLANE_TOLERANCE = 1e-7
 """An end nearer a triangle's plane than this share of the edge's length touches the plane."""
-
-
-def unique_edges(faces: np.ndarray) -> np.ndarray:
-    """The surface's edges (k, 2), each once, smaller vertex id first."""
-    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    return np.unique(np.sort(directed, axis=1), axis=0)
 
 
 def crossings(surface: SurfaceMesh, near: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -44,8 +38,7 @@ def crossings(surface: SurfaceMesh, near: np.ndarray | None = None) -> tuple[np.
         distance, _ = cKDTree(centre).query(middle)
         edges = edges[distance <= half + spread]  # an edge whose ball misses every touching triangle's
     locator = vtkStaticCellLocator()
-    polydata = to_polydata(SurfaceMesh(vertices, faces))
-    locator.SetDataSet(polydata)
+    locator.SetDataSet(to_polydata(surface))
     locator.BuildLocator()
     found = vtkIdList()
     edge_rows, triangle_rows = [], []

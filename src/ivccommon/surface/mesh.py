@@ -68,6 +68,12 @@ class SurfaceMesh:
         return SurfaceMesh(vertices_mm, self.faces, self.face_patch, self.patch_names)
 
 
+def unique_edges(faces: np.ndarray) -> np.ndarray:
+    """The edges (k, 2) of triangles ``faces``, each once, smaller vertex id first."""
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    return np.unique(np.sort(directed, axis=1), axis=0)
+
+
 def to_polydata(surface: SurfaceMesh) -> vtkPolyData:
     """The surface as ``vtkPolyData`` with ``patch`` cell data and ``PatchNames`` field data."""
     points = vtkPoints()
