@@ -148,3 +148,29 @@ def test_a_capped_tube_is_closed_outward_with_the_ellipse_volume(a_mm, b_mm):
     assert sorted(tube.patch_names) == ["inlet", "outlet", "wall"]
     with pytest.raises(InvalidInputError, match="a_mm"):
         capped_tube(0.0)
+
+
+def test_remeshing_to_sizes_follows_them_and_keeps_the_caps_planar():
+    """MMG remeshes a 20 mm tube to 0.25 mm within 3 mm of a point on its wall, growing to 1 mm beyond 6 mm: the
+    median edge near the point is within 30 % of 0.25 mm, and far from it between 0.5 and 1 mm (the 0.01 mm
+    Hausdorff bound asks for chords below 0.9 mm on a 10 mm radius). The surface stays closed, on the tube (radius
+    within the Hausdorff bound) and its caps planar (1e-9 mm)."""
+    from ivccommon.surface.reconstruction import is_closed_manifold
+    from ivccommon.surface.remeshing import remesh_to_sizes
+
+    tube = capped_tube(10.0, length_mm=40.0, z0_mm=0.0, edge_mm=1.0)
+    spot = np.array([10.0, 0.0, 20.0])
+    sizes = np.clip(0.25 + 0.25 * (np.linalg.norm(tube.vertices_mm - spot, axis=1) - 3.0), 0.25, 1.0)
+    fine = remesh_to_sizes(tube, sizes)
+    assert is_closed_manifold(fine) and fine.patch_names == tube.patch_names
+    corners = fine.vertices_mm[fine.faces]
+    edges = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2)
+    distance = np.linalg.norm(corners.mean(axis=1) - spot, axis=1)
+    assert np.median(edges[distance < 2.0]) == pytest.approx(0.25, rel=0.3)
+    assert 0.5 < np.median(edges[distance > 8.0]) <= 1.0
+    wall = np.unique(fine.faces[fine.face_patch == 0])
+    assert np.abs(np.hypot(*fine.vertices_mm[wall, :2].T) - 10.0).max() < 0.01
+    for patch, z in ((1, 0.0), (2, 40.0)):
+        assert np.abs(fine.vertices_mm[np.unique(fine.faces[fine.face_patch == patch]), 2] - z).max() < 1e-9
+    with pytest.raises(ValueError, match="one positive size per vertex"):
+        remesh_to_sizes(tube, sizes[:-1])

@@ -10,10 +10,17 @@ Patches ride along as a MeshLab per-face scalar: a split copies it to both halve
 triangle carries the patch of the old triangle it came from. A check then restores planar patches
 (caps) exactly: a triangle labelled with a cap that does not lie on the cap's plane goes to the
 nearest other patch, and an unlabelled triangle lying on the plane, inside the old cap, joins it.
+
+Where the edge length must vary over the surface (the wall finer under a deployed filter's wires),
+:func:`remesh_to_sizes` uses MMG's surface remesher (``mmgs``, through ``mmgpy``) with a size per
+vertex: MeshLab's remeshing takes one target length, and remeshing nested selections of the wall to
+ever smaller targets left slivers at the selections' borders (168 triangles of quality below 0.3 on the
+G2X-like's 20 mm tube, where mmgs leaves none below 0.4).
 """
 
 from __future__ import annotations
 
+import mmgpy
 import numpy as np
 import pymeshlab
 from scipy.spatial import cKDTree
@@ -141,4 +148,33 @@ def remesh_isotropic(surface: SurfaceMesh, params: RemeshParams | None = None) -
     remeshed = repair_planar_patches(surface, SurfaceMesh(vertices, faces, patch, surface.patch_names))
     if is_closed_manifold(surface) and not is_closed_manifold(remeshed):
         raise EmptyResultError("isotropic remeshing did not keep the surface closed and manifold")
+    return remeshed
+
+
+def remesh_to_sizes(surface: SurfaceMesh, sizes_mm: np.ndarray, *, hausdorff_mm: float = 0.01,
+                    gradation: float = 1.3) -> SurfaceMesh:
+    """Remesh ``surface`` so that its edges near each vertex are about ``sizes_mm`` (one per vertex, mm) long.
+
+    MMG's ``mmgs`` splits, collapses, swaps and moves on its own smooth model of the input, keeping the boundary
+    between patches as ridges (each patch is an MMG reference) and no farther than ``hausdorff_mm`` from it (a
+    planar cap stays planar); ``gradation`` caps the ratio of neighbouring edges. (Marking the caps' triangles as
+    required made MMG 5.8 ignore the sizes altogether: the wall came out at 2.2 mm instead of 0.2–1 mm.)
+
+    Raises EmptyResultError when MMG fails or the result is not closed and manifold though the input was.
+    """
+    sizes_mm = np.asarray(sizes_mm, float)
+    if sizes_mm.shape != (len(surface.vertices_mm),) or not np.all(sizes_mm > 0):
+        raise ValueError("one positive size per vertex")
+    mesh = mmgpy.MmgMeshS(np.ascontiguousarray(surface.vertices_mm, float), surface.faces.astype(np.int32))
+    mesh.set_triangles(surface.faces.astype(np.int32), (surface.face_patch + 1).astype(np.int32))
+    mesh.set_field("metric", sizes_mm.reshape(-1, 1))
+    try:
+        mesh.remesh(hausd=hausdorff_mm, hgrad=gradation, verbose=-1)
+    except RuntimeError as exc:
+        raise EmptyResultError(f"MMG could not remesh the surface: {exc}") from exc
+    triangles, references = mesh.get_triangles_with_refs()
+    remeshed = SurfaceMesh(mesh.get_vertices(), triangles.astype(np.int64), (references - 1).astype(np.int32),
+                           surface.patch_names)
+    if is_closed_manifold(surface) and not is_closed_manifold(remeshed):
+        raise EmptyResultError("MMG's remeshing did not keep the surface closed and manifold")
     return remeshed
