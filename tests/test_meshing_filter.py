@@ -13,8 +13,8 @@ import pytest
 from ivccommon.devices import catalog_design
 from ivccommon.errors import InvalidInputError
 from ivccommon.meshing import build_volume_mesh
-from ivccommon.meshing.filter import WIRE_FOLD_DEG, _without_pits, _without_short_edges, lumen_depth
-from ivccommon.meshing.layers import MIN_THICKNESS_SHARE
+from ivccommon.meshing.filter import CUT_SHARE, WIRE_FOLD_DEG, _without_pits, _without_short_edges, lumen_depth
+from ivccommon.meshing.layers import MIN_THICKNESS_SHARE, Obstacles
 from ivccommon.placement.deploy import place_filter, write_placement
 from ivccommon.placement.site import PlacementSite
 from ivccommon.schemas import MeshParams, PlacementParams, VesselWallParams
@@ -56,15 +56,23 @@ def test_the_mesh_around_the_filter_passes_checkmesh_with_a_wall_typed_filter_pa
 
 
 def test_the_cells_fill_the_lumen_less_the_filter(meshed, placed):
-    """Every cell is valid and together they fill the vessel minus the meshed wires' solid (relative 1e-6)."""
-    _, out = meshed
+    """Every cell is valid and together they fill the wall as meshed (finer near the wires, moved outward under
+    those on the wall) minus the meshed wires' solid (relative 1e-4: each wedge is measured as three tetrahedra,
+    and neighbours split a shared side differently where it is warped, as where the stack tapers under a wire).
+    The wall as meshed holds the vessel plus the reported push volume, to within what MMG's remeshing may move the
+    wall (0.01 mm over 7,500 mm²)."""
+    report, out = meshed
     volumes = cell_volumes_mm3(out / "mesh.vtu")
     assert volumes.min() > 0
+    wall = read_surface(out / "wall_meshed.vtp")
+    lumen = signed_volume_mm3(wall.vertices_mm, wall.faces)
     vessel = signed_volume_mm3(placed[0].vessel_surface.vertices_mm, placed[0].vessel_surface.faces)
+    assert 5.0 < report.wall_push_volume_mm3 < report.wall_pushed_area_mm2 * report.wall_push_max_mm
+    assert lumen - vessel == pytest.approx(report.wall_push_volume_mm3, abs=0.01 * 7500)
     filter_solid = read_surface(out / "filter_meshed.vtp")
     wires = signed_volume_mm3(filter_solid.vertices_mm, filter_solid.faces)
-    assert wires > 10.0  # mm³: about 0.8 of 480 mm of 0.41 mm wire plus the sleeve
-    assert volumes.sum() == pytest.approx(vessel - wires, rel=1e-6)
+    assert wires > 10.0  # mm³: 480 mm of 0.41 mm wire plus the sleeve
+    assert volumes.sum() == pytest.approx(lumen - wires, rel=1e-4)
 
 
 def test_four_cells_across_every_wire(meshed):
@@ -151,26 +159,36 @@ def test_a_fin_on_a_wire_is_relaxed_and_its_square_edges_stay():
         np.abs(fold_angles_deg(wire)[1] - 90) < 1e-6).sum()  # every square edge is still square
 
 
-def test_layers_thin_under_the_wires_and_still_cover_the_wall(meshed, placed):
+def test_layers_thin_under_the_wires_and_still_cover_the_wall(meshed):
     """The first layer is 0.05 mm ± 10 % on average and full over ≥ 95 % of the wall, thinned (never below
-    its minimum share) where wires come near; the wires that stay keep the gap above the thinnest stack."""
+    its minimum share) where wires come near; the wires keep the thinnest stack and most of the gap from the wall
+    as meshed (the cut's share of it, less 0.01 mm for the wire surface's remeshing)."""
     report, out = meshed
     assert report.layer_coverage >= 0.95
     assert report.first_layer_mm_measured == pytest.approx(0.05, rel=0.1)
     low, high = report.first_layer_mm_range
     assert low < 0.8 * 0.05 and low >= MIN_THICKNESS_SHARE * 0.05 * 0.99 and high == pytest.approx(0.05, rel=1e-3)
-    depth, _ = lumen_depth(placed[0].vessel_surface)(read_surface(out / "filter_meshed.vtp").vertices_mm)
-    assert depth.min() >= MIN_THICKNESS_SHARE * MeshParams().layer_stack_mm + 0.9 * report.filter_gap_mm
+    depth, _ = lumen_depth(read_surface(out / "wall_meshed.vtp"))(read_surface(out / "filter_meshed.vtp").vertices_mm)
+    assert depth.min() >= MIN_THICKNESS_SHARE * MeshParams().layer_stack_mm + CUT_SHARE * report.filter_gap_mm - 0.01
 
 
-def test_wires_on_the_wall_are_cut_and_reported(meshed):
-    """The legs and arms pressing on the wall lose their ends; what remains is reported and warned about."""
-    report, _ = meshed
-    assert 0.5 < report.filter_kept_share < 1.0
-    assert {f"leg{k}" for k in range(1, 7)} <= set(report.filter_cut_members)
+def test_wires_on_the_wall_are_kept_with_the_wall_moved_out_under_them(meshed):
+    """The legs and arm tips pressing on the wall stay in the mesh (≥ 95 % of the wire length, against 72 % when
+    they were cut at 0.9 mm from the wall): the wall is finer near them and moved outward under them by at most the
+    thinnest stack plus the gap; only the hooks, which enter the wall, are cut."""
+    report, out = meshed
+    clearance = MIN_THICKNESS_SHARE * MeshParams().layer_stack_mm + report.filter_gap_mm
+    assert report.filter_kept_share >= 0.95
+    assert report.filter_gap_mm == pytest.approx(2 * WIRE_MM / 4) and report.wall_cell_near_filter_mm == (
+        pytest.approx(2 * WIRE_MM / 4))
+    assert 0.8 * clearance < report.wall_push_max_mm <= clearance + 1e-4  # rounded in mesh.json
+    assert {f"leg{k}" for k in range(1, 7)} <= set(report.filter_cut_members)  # the hooks' tips
     assert report.filter_wire_length_mm == pytest.approx(480, rel=0.1)  # the design's wires, deployed
-    assert any("of the filter's wire length is meshed" in w for w in report.warnings) == (report.filter_kept_share
-                                                                                          < 0.9)
+    assert not any("of the filter's wire length is meshed" in w for w in report.warnings)
+    wall = read_surface(out / "wall_meshed.vtp")
+    corners = wall.vertices_mm[wall.faces[wall.face_patch == wall.patch_names.index("wall")]]
+    edges = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2)
+    assert edges.min() < 1.5 * report.wall_cell_near_filter_mm and np.median(edges) > 0.4  # fine only near wires
 
 
 def _shifted(deployed, offset):
@@ -207,3 +225,27 @@ def test_the_cli_takes_the_placement_directory_and_refuses_a_filter_without_its_
     assert done.returncode == 2 and "filter_deployed.json" in done.stderr
     placed_json = json.loads((directory / "filter_deployed.json").read_text())
     assert placed_json["design"]["name"] == "g2x-like" and len(placed_json["node_positions_mm"]) > 100
+
+
+def test_the_wall_moves_out_under_a_wire_on_it_and_nowhere_else():
+    """A 0.4 mm wire lying 0.05 mm from a 20 mm tube's wall over 10 mm: the wall is finer near it, and moved
+    outward under it until the wire is the clearance (0.3 mm) from it (within 0.02 mm, the wall's chords); 5 mm
+    from the wire and on the caps nothing moves."""
+    from ivccommon.meshing.filter import wall_near_wires
+
+    tube = capped_tube(10.0, length_mm=40.0, z0_mm=0.0, edge_mm=1.0)
+    z = np.arange(15.0, 25.01, 0.1)
+    wire = Obstacles(np.column_stack([np.full_like(z, 10.0 - 0.05 - 0.2), np.zeros_like(z), z]), np.full(len(z), 0.2))
+    made = wall_near_wires(tube, wire, cell_mm=0.2, size_mm=1.0, clearance_mm=0.3)
+    wall = made.surface
+    radius = np.hypot(wall.vertices_mm[:, 0], wall.vertices_mm[:, 1])
+    on_wall = np.zeros(len(radius), bool)
+    on_wall[wall.faces[wall.face_patch == 0].ravel()] = True
+    on_wall[wall.faces[wall.face_patch != 0].ravel()] = False
+    assert made.max_push_mm == pytest.approx(0.25, abs=0.01)
+    assert wire.clearance_mm(wall.vertices_mm[on_wall]).min() == pytest.approx(0.3, abs=0.02)
+    far = wire.clearance_mm(wall.vertices_mm) > 5.0
+    assert np.abs(radius[far & on_wall] - 10.0).max() < 0.01  # MMG's Hausdorff bound
+    cap_z = wall.vertices_mm[~on_wall, 2]
+    assert np.minimum(np.abs(cap_z), np.abs(cap_z - 40.0)).max() < 1e-9  # the caps and their rims stay
+    assert 0 < made.added_volume_mm3 < made.pushed_area_mm2 * made.max_push_mm

@@ -161,7 +161,7 @@ def test_remeshing_to_sizes_follows_them_and_keeps_the_caps_planar():
     tube = capped_tube(10.0, length_mm=40.0, z0_mm=0.0, edge_mm=1.0)
     spot = np.array([10.0, 0.0, 20.0])
     sizes = np.clip(0.25 + 0.25 * (np.linalg.norm(tube.vertices_mm - spot, axis=1) - 3.0), 0.25, 1.0)
-    fine = remesh_to_sizes(tube, sizes)
+    fine = remesh_to_sizes(tube, sizes, hausdorff_mm=0.01)
     assert is_closed_manifold(fine) and fine.patch_names == tube.patch_names
     corners = fine.vertices_mm[fine.faces]
     edges = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2)
@@ -173,4 +173,4 @@ def test_remeshing_to_sizes_follows_them_and_keeps_the_caps_planar():
     for patch, z in ((1, 0.0), (2, 40.0)):
         assert np.abs(fine.vertices_mm[np.unique(fine.faces[fine.face_patch == patch]), 2] - z).max() < 1e-9
     with pytest.raises(ValueError, match="one positive size per vertex"):
-        remesh_to_sizes(tube, sizes[:-1])
+        remesh_to_sizes(tube, sizes[:-1], hausdorff_mm=0.01)

@@ -249,8 +249,8 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
     → capture) in the worker processes, a candidate that fails does not hold the plan up, and the last to finish
     queues the plan's report.
 
-    Once, on SQLite (the database is not what this tests), on a rigid wall, with the fewest solver iterations and
-    one candidate that fits (the G2X-like 2 mm below the renal veins) beside one refused by the placement's
+    Once, on SQLite (the database is not what this tests), on a rigid wall, with a coarse mesh (2 mm, 5 layers),
+    the fewest solver iterations and one candidate that fits (the G2X-like 2 mm below the renal veins) beside one refused by the placement's
     checks (60 mm: its legs would reach the iliac confluence): a candidate costs about ten minutes of the CI
     machine. Two candidates that both run are the 3 × 2 plan of benchmarks/plan.py; the elastic wall is tested in
     tests/test_placement.py, the flow in tests/test_cfd.py, the capture in tests/test_capture.py.
@@ -264,6 +264,7 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
     assert segmented["state"] == "succeeded", (segmented, worker_log.read_text()[-3000:])
     body = {"segmentation_job_id": segmented["id"], "filters": ["g2x-like"],
             "positions_below_renal_mm": [2.0, 60.0], "placement": {"wall": {"deformable": False}},
+            "mesh": {"size_mm": 2.0, "layers": 5},
             "cfd": {"max_iterations": 10}, "capture": {"releases": 20, "clot_diameters_mm": [5.0]}}
     assert client.post("/v1/plans", json={**body, "filters": ["g2x-like", "nonexistent"]},
                        headers=auth()).status_code == 404

@@ -1,5 +1,5 @@
-"""The deployed filter as a hole in the CFD domain: its wires swept again at the mesh's resolution and
-cut where they enter the near-wall layers.
+"""The deployed filter as a hole in the CFD domain: its wires swept again at the mesh's resolution, the wall made
+fine and given room under them, and the wires cut where they still enter the near-wall layers.
 
 The placement's ``filter_deployed.stl`` is swept for pictures, with one ring per design node: its
 triangles are millimetres long and a tenth of a millimetre wide, and no mesher we tried refines them
@@ -11,16 +11,18 @@ union's slivers are then evened out by MeshLab's isotropic remeshing to the wire
 accepts the result, where it aborts on the raw union. Its fins are relaxed, and a relaxing move that makes
 the surface cross itself is taken back (:func:`_undo_crossings`).
 
-Where a wire lies on the vessel wall or crosses it (legs and hooks press into the vein), it would
-cut the prism layers, and a gap narrower than a cell between wire and wall cannot be meshed well.
-Wires nearer the wall than part of the layer stack plus a gap are cut (:func:`wires_to_keep`); the
-layers thin under the wires that stay (:func:`~ivccommon.meshing.layers.grow_layers` with them as
-obstacles), and every wire is cut where its surface comes closer than the gap to the layers' top
-(:func:`filter_hole`); the cut ends are closed flat. What is cut away is reported
-(``filter_kept_share``): the flow sees the filter everywhere except within about a millimetre of
-the wall.
+Legs and arm tips lie on the vessel wall, and the legs run a few tenths of a millimetre from it over
+about 10 mm. A 1 mm wall cell needs a gap of half a millimetre to a wire, so the wall is first
+remeshed finer near the wires (:func:`wall_near_wires`: ``WALL_CELLS_PER_WIRE_CELL`` wire cells, growing
+by ``WALL_GRADING`` mm per mm), and where a wire comes nearer the wall than the thinnest layer stack plus
+the gap, the wall is moved outward under it until it does not (by at most that much: 0.28 mm by
+default). This is the one liberty the mesher takes with the anatomy, and it is reported: a wire pressed on
+the wall is meshed with a sliver of blood under it instead of being cut away. The layers thin under the
+wires (:func:`~ivccommon.meshing.layers.grow_layers` with them as obstacles), and a wire is still cut
+(:func:`filter_hole`) where its surface comes nearer the layers' top than ``CUT_SHARE`` of the gap (the
+hooks, which pass through the wall); the cut ends are closed flat. What is cut away is reported
+(``filter_kept_share``).
 """
-
 from __future__ import annotations
 
 import math
@@ -38,9 +40,10 @@ from ivccommon.errors import InvalidInputError, MeshingError
 from ivccommon.meshing.layers import Obstacles, PrismLayers
 from ivccommon.schemas import RemeshParams
 from ivccommon.surface.crossings import crossings
+from ivccommon.surface.extraction import signed_volume_mm3
 from ivccommon.surface.mesh import SurfaceMesh, to_polydata, unique_edges
 from ivccommon.surface.reconstruction import is_closed_manifold
-from ivccommon.surface.remeshing import remesh_isotropic
+from ivccommon.surface.remeshing import remesh_isotropic, remesh_to_sizes
 from ivccommon.surface.smoothing import unfold
 
 WIRE_CELLS_ACROSS = 4
@@ -62,9 +65,38 @@ SHORT_EDGE_SHARE = 0.25
 UNDO_RINGS = 2
 """A relaxing move that makes the wire surface cross itself is taken back with the moves this many edges around
 (:func:`_undo_crossings`)."""
+WALL_CELLS_PER_WIRE_CELL = 2
+"""The wall's cell near the wires, in wire cells; it is also the gap kept between a wire and the layers' top."""
+WALL_GRADING = 0.3
+"""Growth of the wall's cell away from the wires, mm per mm."""
+WALL_HAUSDORFF_SHARE = 0.1
+"""The remeshed wall stays within this share of the global cell of where it was. At 0.01 mm MMG refined the
+segmented idealized phantom's whole wall to 0.26 mm (440k triangles against 34k), following its bumps."""
+CUT_SHARE = 0.8
+"""A wire is cut where its surface comes nearer the layers' top than this share of the gap. The layers thin to
+keep the whole gap from the wire's sampled centreline balls, and the cut measures from the stack at the nearest
+wall vertex: the two differ by a few hundredths of a millimetre on a 0.2 mm wall cell."""
+SAME_SAMPLE_MM = 1e-6
+"""Two wire samples this near are the same one."""
+SPREAD_RINGS = 3
+"""The wall's outward move under a wire is widened by this many rings of wall edges and then smoothed, so the wall
+bends over a few cells instead of stepping."""
 HUB_FILLET_CELLS = 6
 """From the second attempt on, the strips where wires leave a hub are filled out to this many wire cells
 from it (:func:`~ivccommon.devices.export.hub_fillet`)."""
+
+
+@dataclass(frozen=True, eq=False)
+class WallNearWires:
+    """The vessel surface made ready for a filter: ``surface`` with its wall finer near the wires and moved outward
+    under the wires nearer than the clearance (``max_push_mm``, over ``pushed_area_mm2`` of wall, adding
+    ``added_volume_mm3`` to the lumen)."""
+
+    surface: SurfaceMesh
+    cell_mm: float
+    max_push_mm: float
+    pushed_area_mm2: float
+    added_volume_mm3: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +171,45 @@ def wire_samples(deployed: DeployedFilter, cell_mm: float) -> Obstacles:
     return Obstacles(np.concatenate(points) @ rotation.T + origin, np.concatenate(radii))
 
 
+def wall_near_wires(surface: SurfaceMesh, wires: Obstacles, *, cell_mm: float, size_mm: float,
+                    clearance_mm: float) -> WallNearWires:
+    """``surface``'s wall remeshed to ``cell_mm`` near the ``wires``, growing by :data:`WALL_GRADING` to ``size_mm``
+    then moved outward along its normals wherever a wire's surface comes nearer it than
+    ``clearance_mm``: by the shortfall (at most ``clearance_mm``, where a wire touches or enters the wall), spread
+    over :data:`SPREAD_RINGS` rings and smoothed. Cap rims do not move."""
+    sizes = np.clip(cell_mm + WALL_GRADING * np.maximum(wires.clearance_mm(surface.vertices_mm), 0), cell_mm, size_mm)
+    fine = remesh_to_sizes(surface, sizes, hausdorff_mm=WALL_HAUSDORFF_SHARE * size_mm)
+    points = fine.vertices_mm
+    wall = fine.faces[fine.face_patch == fine.patch_names.index("wall")]
+    movable = np.zeros(len(points), bool)
+    movable[wall.ravel()] = True
+    movable[fine.faces[fine.face_patch != fine.patch_names.index("wall")].ravel()] = False
+    needed = np.where(movable, np.clip(clearance_mm - wires.clearance_mm(points), 0, clearance_mm), 0.0)
+    edges = unique_edges(fine.faces)
+    push = needed
+    for _ring in range(SPREAD_RINGS):
+        wider = push.copy()
+        np.maximum.at(wider, edges[:, 0], push[edges[:, 1]])
+        np.maximum.at(wider, edges[:, 1], push[edges[:, 0]])
+        push = np.where(movable, wider, 0.0)
+    neighbours = np.bincount(edges.ravel(), minlength=len(points))
+    for _pass in range(SPREAD_RINGS + 1):
+        around = np.bincount(edges[:, 0], push[edges[:, 1]], len(points)) + np.bincount(
+            edges[:, 1], push[edges[:, 0]], len(points))
+        push = np.where(movable, np.maximum(0.5 * push + 0.5 * around / np.maximum(neighbours, 1), needed), 0.0)
+    corners = points[wall]
+    face_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals = np.zeros_like(points)
+    for corner in range(3):
+        np.add.at(normals, wall[:, corner], face_normals)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    moved = fine.with_vertices(points + push[:, None] * normals)
+    pushed = (push > 0)[wall].any(axis=1)
+    area = 0.5 * np.linalg.norm(face_normals, axis=1)
+    added = (signed_volume_mm3(moved.vertices_mm, moved.faces) - signed_volume_mm3(points, fine.faces))
+    return WallNearWires(moved, cell_mm, float(push.max(initial=0.0)), float(area[pushed].sum()), float(added))
+
+
 LumenDepth = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
@@ -160,17 +231,25 @@ def lumen_depth(surface: SurfaceMesh) -> LumenDepth:
     return depth
 
 
-def room_above_layers(depth: LumenDepth, layers: PrismLayers) -> Callable[[np.ndarray], np.ndarray]:
-    """A function of points (k, 3) giving their distance above the layers' top, mm: the depth inside the
-    lumen less the stack thickness at the nearest wall point (negative in the layers or outside)."""
+def room_above_layers(depth: LumenDepth, layers: PrismLayers, kept: Obstacles) -> Callable[[np.ndarray], np.ndarray]:
+    """A function of wire samples (k, 3) giving their distance above the layers' top, mm: the depth inside the
+    lumen less the stack thickness at the nearest wall point (negative in the layers or outside), and -inf for
+    a sample the layers did not thin under (not among the ``kept`` ones, :func:`wires_to_keep`). Without that,
+    a hook's sample just short of the keeping depth had room over the stack its kept neighbour had thinned, and
+    its surface went through the full layers beside it (Gmsh: "a segment and a facet intersect")."""
     from scipy.spatial import cKDTree
 
     wall_points = cKDTree(layers.points_mm[0])
+    kept_points = cKDTree(kept.points_mm) if len(kept.points_mm) else None
 
     def room(points: np.ndarray) -> np.ndarray:
         inside, nearest = depth(points)
         _, vertex = wall_points.query(nearest)
-        return inside - layers.thickness_mm[vertex]
+        result = inside - layers.thickness_mm[vertex]
+        if kept_points is None:
+            return np.full(len(points), -np.inf)
+        offset, _ = kept_points.query(points)
+        return np.where(offset <= SAME_SAMPLE_MM, result, -np.inf)
 
     return room
 
@@ -232,8 +311,8 @@ def filter_hole(deployed: DeployedFilter, room: Callable[[np.ndarray], np.ndarra
             kept += steps[first:last - 1].sum()
             members.append(member.model_copy(update={"name": f"{member.name}-{index}" if len(runs) > 1 else
                                                      member.name, "nodes": member.nodes[first:last]}))
-    parts = [part for part in design.rigid_parts
-             if room((np.asarray(part.center_mm, float) @ rotation.T + origin)[None])[0] - part.radius_mm >= gap_mm]
+    parts = [part for part in design.rigid_parts if np.min(room((np.asarray(part.center_mm, float) + np.outer(
+        [-0.5, 0.5], part.length_mm * part.unit_axis)) @ rotation.T + origin)) - part.radius_mm >= gap_mm]
     trimmed = design.model_copy(update={"members": members, "rigid_parts": parts})
     largest = max(m.section.size_mm for m in design.members)
     sides = min(64, max(8, math.ceil(math.pi * largest / cell_mm)))

@@ -13,8 +13,8 @@ The stack is thinned, never dropped, where it would not fit:
 Directions that graze a face around a crease are turned until they point into the lumen from every
 face (where no such direction exists, the wall is folded and the surface is refused).
 
-Thickness changes no faster than ``THICKNESS_SLOPE`` mm per mm along the wall, so the layers
-taper smoothly. Written here because the meshers we use do not grow layers from a given
+Thickness changes no faster than a slope (``THICKNESS_SLOPE`` mm per mm along the wall by default), so the
+layers taper smoothly. Written here because the meshers we use do not grow layers from a given
 triangulated wall with these controls: Gmsh's ``extrudeBoundaryLayer`` works on its own CAD
 entities without proximity limits, and snappyHexMesh collapses layers instead of thinning them.
 """
@@ -32,7 +32,7 @@ from ivccommon.schemas import MeshParams
 from ivccommon.surface.mesh import SurfaceMesh, to_polydata, unique_edges
 
 THICKNESS_SLOPE = 0.25
-"""Largest change of stack thickness per mm along the wall (mm/mm)."""
+"""Largest change of stack thickness per mm along the wall (mm/mm), by default."""
 NARROW_FACTOR = 0.4
 """A stack may fill at most this share of the distance to the opposite wall."""
 VISIBILITY_MARGIN = 0.2
@@ -140,9 +140,10 @@ def layer_levels_mm(params: MeshParams) -> np.ndarray:
 
 
 def grow_layers(surface: SurfaceMesh, params: MeshParams, obstacles: Obstacles | None = None, *,
-                gap_mm: float = 0.0) -> PrismLayers:
+                gap_mm: float = 0.0, slope: float = THICKNESS_SLOPE) -> PrismLayers:
     """Grow ``params.layers`` prism layers inward from the ``wall`` patch of a closed vessel surface, thinned
-    so that their top stays ``gap_mm`` from the ``obstacles`` where it can.
+    so that their top stays ``gap_mm`` from the ``obstacles`` where it can, the stack changing by at most
+    ``slope`` mm per mm along the wall.
 
     Raises InvalidInputError when the surface has no wall patch or a stack cannot be made valid.
     """
@@ -161,7 +162,7 @@ def grow_layers(surface: SurfaceMesh, params: MeshParams, obstacles: Obstacles |
     edges = unique_edges(wall_faces)
     direction = _inward_directions(points, wall_faces, cap_normal)
     room = None if obstacles is None else obstacles.clearance_mm(points) - gap_mm
-    thickness, bad = _fitted_thickness(points, direction, wall_faces, edges, full, room)
+    thickness, bad = _fitted_thickness(points, direction, wall_faces, edges, full, room, slope)
     if bad.any():
         where = points[wall_faces[bad][0]].mean(axis=0).round(1).tolist()
         raise InvalidInputError(f"{int(bad.sum())} boundary-layer prisms would be inverted even when thinned, "
@@ -172,7 +173,7 @@ def grow_layers(surface: SurfaceMesh, params: MeshParams, obstacles: Obstacles |
 
 
 def _fitted_thickness(points: np.ndarray, direction: np.ndarray, faces: np.ndarray, edges: np.ndarray,
-                      full: float, room: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+                      full: float, room: np.ndarray | None, slope: float) -> tuple[np.ndarray, np.ndarray]:
     """Stack thickness at each vertex (narrow places, the ``room`` below obstacles and inverting prisms
     thinned, slope limited) and which wall triangles still have an inverted prism at the thinnest stack."""
     locator = _locator(points, faces)
@@ -182,7 +183,7 @@ def _fitted_thickness(points: np.ndarray, direction: np.ndarray, faces: np.ndarr
     thickness = np.maximum(thickness, MIN_THICKNESS_SHARE * full)
     for floor in (MIN_THICKNESS_SHARE * full, LAST_RESORT_SHARE * full):
         for _ in range(20):
-            thickness = _limit_slope(thickness, points, edges)
+            thickness = _limit_slope(thickness, points, edges, slope)
             bad = _inverted_prisms(points, direction, thickness, faces)
             if not bad.any():
                 return thickness, bad
@@ -282,9 +283,9 @@ def _most_visible(inward: np.ndarray) -> np.ndarray | None:
     return direction / np.linalg.norm(direction)
 
 
-def _limit_slope(thickness: np.ndarray, points: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Lower ``thickness`` until it changes by at most ``THICKNESS_SLOPE`` per mm along every edge."""
-    allowed = THICKNESS_SLOPE * np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
+def _limit_slope(thickness: np.ndarray, points: np.ndarray, edges: np.ndarray, slope: float) -> np.ndarray:
+    """Lower ``thickness`` until it changes by at most ``slope`` mm per mm along every edge."""
+    allowed = slope * np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
     thickness = thickness.copy()
     for _ in range(1000):
         before = thickness.copy()

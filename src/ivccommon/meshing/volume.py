@@ -1,9 +1,10 @@
 """The volume-mesh stage: capped vessel surface -> prism-layered tetrahedral CFD mesh of its lumen.
 
 Order: check the surface; remesh the wall to the global size and relax its folds (remeshing keeps
-a fold as a feature edge, and prisms on a fold have skewed faces); grow the prism layers
-(:mod:`.layers`), thinned under a deployed filter's wires; sweep the filter's wires at the wire
-cell and cut them at the layers (:mod:`.filter`); mesh the core less the filter with Gmsh
+a fold as a feature edge, and prisms on a fold have skewed faces); with a deployed filter, remesh the
+wall finer near its wires and move it outward under the wires that touch it (:func:`.filter.wall_near_wires`);
+grow the prism layers (:mod:`.layers`), thinned under the wires; sweep the filter's wires at the wire
+cell and cut them where they still enter the layers (:mod:`.filter`); mesh the core less the filter with Gmsh
 (:mod:`.core`, in a child process, :mod:`.isolated`, so that a Gmsh abort is a refusal like any
 other; a refused wire surface is swept again, up to ``FILTER_ATTEMPTS`` times); write VTU with
 meshio; convert to an OpenFOAM polyMesh with ``gmshToFoam`` (the ``wall`` and ``filter`` patches
@@ -27,15 +28,19 @@ from ivccommon.devices.model import DeployedFilter
 from ivccommon.errors import InvalidInputError, MeshingError
 from ivccommon.meshing.core import FILTER, MixedMesh, mesh_core
 from ivccommon.meshing.filter import (
+    CUT_SHARE,
     DEPLOYED_JSON,
+    WALL_CELLS_PER_WIRE_CELL,
     filter_hole,
     lumen_depth,
     room_above_layers,
+    wall_near_wires,
     wire_cell_mm,
+    wire_samples,
     wires_to_keep,
 )
 from ivccommon.meshing.isolated import in_child_process
-from ivccommon.meshing.layers import MIN_THICKNESS_SHARE, grow_layers
+from ivccommon.meshing.layers import MIN_THICKNESS_SHARE, THICKNESS_SLOPE, grow_layers
 from ivccommon.openfoam import parse_checkmesh, run_tool, set_patch_types, write_minimal_system
 from ivccommon.progress import ProgressCallback
 from ivccommon.report.figures import mesh_figure
@@ -53,11 +58,10 @@ MIN_WALL_QUALITY = 0.3
 idealized phantom's wall, down to 0.015), and the layers thin over them: full-height coverage was 95.5 % on
 it without a filter, 99.7 % once remeshed."""
 WALL_PATCHES = ("wall", FILTER)
-GAP_SHARE = 0.5
-"""The filter's wires keep this share of ``size_mm`` from the layers' top (where they come nearer, the
-layers thin, and where they still come nearer, the wires are cut)."""
-KEEP_STACK_SHARE = 0.5
-"""Wires stay in the mesh where at least this share of the layer stack (plus the gap) fits under them."""
+FILTER_LAYER_SLOPE = 0.5
+"""With a filter, the layer stack may thin by this much per mm along the wall towards a wire (mm/mm): on the
+wall's finer cells near the wires a steeper taper keeps the full layers over more of the wall (96.5 % against 95 %
+at the default 0.25 on the G2X-like's 20 mm tube)."""
 KEPT_WARNING = 0.9
 FILTER_ATTEMPTS = 5
 """Wire surfaces tried (each evened out a little finer) before Gmsh's refusal of the core is final."""
@@ -70,7 +74,8 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
 
     Writes ``polyMesh/`` (m), ``mesh.vtu`` and ``mesh.msh`` (MSH 4.1, mm), ``mesh.json`` and the
     OpenFOAM logs ``log.gmshToFoam`` and ``log.checkMesh``, ``mesh.png`` (a cut through the mesh), and
-    with a filter ``filter_meshed.vtp`` (the wires as meshed) and ``filter_deployed.json`` (all of them).
+    with a filter ``filter_meshed.vtp`` (the wires as meshed), ``wall_meshed.vtp`` (the vessel surface as meshed:
+    finer near the wires, moved outward under those on the wall) and ``filter_deployed.json`` (all the wires).
     Raises InvalidInputError for an open surface, one without inlets and outlets, or a filter outside it;
     MeshingError when Gmsh fails.
     """
@@ -92,23 +97,31 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
     report(0.05, "preparing the wall for the layers")
     surface = wall_for_layers(surface, params.size_mm)
     lap("surface")
-    report(0.2, "growing prism layers")
-    gap = GAP_SHARE * params.size_mm
-    obstacles = depth = None
+    obstacles = depth = wall = None
+    gap = 0.0
     if deployed is not None:
+        report(0.1, "refining the wall near the filter's wires")
         cell = wire_cell_mm(deployed.design)
+        gap = WALL_CELLS_PER_WIRE_CELL * cell
+        clearance = MIN_THICKNESS_SHARE * params.layer_stack_mm + gap  # the thinnest stack and the gap
+        wall = wall_near_wires(surface, wire_samples(deployed, cell), cell_mm=gap, size_mm=params.size_mm,
+                               clearance_mm=clearance)
+        surface = wall.surface
+        write_surface(surface, out_dir / "wall_meshed.vtp")
         depth = lumen_depth(surface)
-        obstacles = wires_to_keep(deployed, depth, cell_mm=cell, min_gap_mm=KEEP_STACK_SHARE * params.layer_stack_mm
-                                  + gap)
-    layers = grow_layers(surface, params, obstacles, gap_mm=gap)
+        obstacles = wires_to_keep(deployed, depth, cell_mm=cell, min_gap_mm=clearance)
+        lap("wall")
+    report(0.2, "growing prism layers")
+    layers = grow_layers(surface, params, obstacles, gap_mm=gap,
+                         slope=THICKNESS_SLOPE if deployed is None else FILTER_LAYER_SLOPE)
     lap("layers")
     hole, attempts, refusals = None, 1 if deployed is None else FILTER_ATTEMPTS, []
     for attempt in range(attempts):
         if deployed is not None:
             report(0.25, f"sweeping the filter's wires at {cell:.3f} mm" + (f" (attempt {attempt + 1})"
                                                                               if attempt else ""))
-            hole = filter_hole(deployed, room_above_layers(depth, layers), gap_mm=gap, cell_mm=cell,
-                               attempt=attempt)
+            hole = filter_hole(deployed, room_above_layers(depth, layers, obstacles), gap_mm=CUT_SHARE * gap,
+                               cell_mm=cell, attempt=attempt)
             write_surface(hole.surface, out_dir / "filter_meshed.vtp")
             (out_dir / DEPLOYED_JSON).write_text(deployed.model_dump_json(indent=1))
             lap("filter")
@@ -148,11 +161,13 @@ def build_volume_mesh(surface: SurfaceMesh, out_dir: Path, params: MeshParams | 
                  "filter_length_mm": round(hole.length_mm, 3), "filter_radius_mm": round(hole.radius_mm, 3),
                  "filter_cell_mm": round(hole.cell_mm, 4), "filter_surface_attempts": attempt + 1,
                  "filter_gap_mm": gap, "filter_wire_length_mm": round(hole.wire_length_mm, 2),
-                 "filter_kept_share": round(hole.kept_share, 4), "filter_cut_members": list(hole.cut_members)}
+                 "filter_kept_share": round(hole.kept_share, 4), "filter_cut_members": list(hole.cut_members),
+                 "wall_cell_near_filter_mm": round(wall.cell_mm, 4), "wall_push_max_mm": round(wall.max_push_mm, 4),
+                 "wall_pushed_area_mm2": round(wall.pushed_area_mm2, 2),
+                 "wall_push_volume_mm3": round(wall.added_volume_mm3, 3)}
         if hole.kept_share < KEPT_WARNING:
-            near = KEEP_STACK_SHARE * params.layer_stack_mm + gap
-            warnings.append(f"only {hole.kept_share:.0%} of the filter's wire length is meshed: the rest runs within "
-                            f"about {near:.1f} mm of the wall, inside the boundary layers, and was cut away")
+            warnings.append(f"only {hole.kept_share:.0%} of the filter's wire length is meshed: the rest passes "
+                            "through the wall or into its boundary layers, and was cut away")
     result = MeshReport(
         cells=MeshCellCounts(total=check["cells"], prism=counts["prism"] + counts["wedge"], tet=counts["tet"],
                              pyramid=counts["pyramid"], hex=counts["hex"],

@@ -314,7 +314,8 @@ def _key_numbers(row: PlanRanking, c: PlanCandidate) -> list[tuple[str, str]]:
                  f"{_num(p.get('vessel_minor_diameter_mm'), '.1f')} mm / "
                  + ("—" if not p.get("indicated_caval_diameter_mm") else
                     "{:g}–{:g} mm".format(*p["indicated_caval_diameter_mm"]))),
-                ("share of the wires in the flow mesh", _num(mesh.get("filter_kept_share"), ".0%"))]
+                ("share of the wires in the flow mesh", _num(mesh.get("filter_kept_share"), ".0%")),
+                ("wall moved out under the wires (flow mesh)", _num(mesh.get("wall_push_max_mm"), ".2f", " mm"))]
     return numbers
 
 

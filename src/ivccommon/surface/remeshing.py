@@ -151,14 +151,16 @@ def remesh_isotropic(surface: SurfaceMesh, params: RemeshParams | None = None) -
     return remeshed
 
 
-def remesh_to_sizes(surface: SurfaceMesh, sizes_mm: np.ndarray, *, hausdorff_mm: float = 0.01,
+def remesh_to_sizes(surface: SurfaceMesh, sizes_mm: np.ndarray, *, hausdorff_mm: float,
                     gradation: float = 1.3) -> SurfaceMesh:
     """Remesh ``surface`` so that its edges near each vertex are about ``sizes_mm`` (one per vertex, mm) long.
 
     MMG's ``mmgs`` splits, collapses, swaps and moves on its own smooth model of the input, keeping the boundary
     between patches as ridges (each patch is an MMG reference) and no farther than ``hausdorff_mm`` from it (a
-    planar cap stays planar); ``gradation`` caps the ratio of neighbouring edges. (Marking the caps' triangles as
-    required made MMG 5.8 ignore the sizes altogether: the wall came out at 2.2 mm instead of 0.2–1 mm.)
+    planar cap stays planar; MMG refines wherever a coarser triangle would stray farther, so on a segmented,
+    slightly bumpy wall a small bound refines everything); ``gradation`` caps the ratio of neighbouring edges.
+    (Marking the caps' triangles as required made MMG 5.8 ignore the sizes altogether: the wall came out at
+    2.2 mm instead of 0.2–1 mm.)
 
     Raises EmptyResultError when MMG fails or the result is not closed and manifold though the input was.
     """
