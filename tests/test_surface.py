@@ -174,3 +174,28 @@ def test_remeshing_to_sizes_follows_them_and_keeps_the_caps_planar():
         assert np.abs(fine.vertices_mm[np.unique(fine.faces[fine.face_patch == patch]), 2] - z).max() < 1e-9
     with pytest.raises(ValueError, match="one positive size per vertex"):
         remesh_to_sizes(tube, sizes[:-1], hausdorff_mm=0.01)
+
+
+def test_remeshing_a_region_to_sizes_leaves_the_rest_as_it_was():
+    """Only the triangles where a size below 1 mm is asked for (0.25 mm within 3 mm of a point, growing to 1 mm at
+    6 mm) are remeshed, to a median edge within 30 % of 0.25 mm near the point; every other triangle comes back with
+    the same corners, and the surface stays closed across the region's border."""
+    from ivccommon.surface.reconstruction import is_closed_manifold
+    from ivccommon.surface.remeshing import remesh_to_sizes
+
+    tube = capped_tube(10.0, length_mm=40.0, z0_mm=0.0, edge_mm=1.0)
+    spot = np.array([10.0, 0.0, 20.0])
+    sizes = np.clip(0.25 + 0.25 * (np.linalg.norm(tube.vertices_mm - spot, axis=1) - 3.0), 0.25, 1.0)
+    region = (sizes[tube.faces] < 1.0).any(axis=1)
+    fine = remesh_to_sizes(tube, sizes, hausdorff_mm=0.1, region=region)  # the mesher's bound at 1 mm
+    assert is_closed_manifold(fine)
+    edges = np.linalg.norm(fine.vertices_mm[fine.faces] - np.roll(fine.vertices_mm[fine.faces], 1, axis=1), axis=2)
+    near = np.linalg.norm(fine.vertices_mm[fine.faces].mean(axis=1) - spot, axis=1) < 2.0
+    assert np.median(edges[near]) == pytest.approx(0.25, rel=0.3)
+
+    def corners(mesh, mask):
+        return {tuple(sorted(map(tuple, mesh.vertices_mm[f].round(12)))) for f in mesh.faces[mask]}
+
+    outside = corners(tube, ~region)
+    assert outside <= corners(fine, np.ones(len(fine.faces), bool))
+    assert len(fine.faces) - (~region).sum() > 4 * region.sum()  # the region, finer

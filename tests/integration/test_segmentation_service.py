@@ -250,10 +250,10 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
     queues the plan's report.
 
     Once, on SQLite (the database is not what this tests), on a rigid wall, with a coarse mesh (2 mm, 5 layers),
-    the fewest solver iterations and one candidate that fits (the G2X-like 2 mm below the renal veins) beside one refused by the placement's
-    checks (60 mm: its legs would reach the iliac confluence): a candidate costs about ten minutes of the CI
-    machine. Two candidates that both run are the 3 × 2 plan of benchmarks/plan.py; the elastic wall is tested in
-    tests/test_placement.py, the flow in tests/test_cfd.py, the capture in tests/test_capture.py.
+    the fewest solver iterations and one candidate that fits (the G2X-like 2 mm below the renal veins) beside one
+    refused by the placement's checks (60 mm: its legs would reach the iliac confluence): a candidate costs
+    minutes of the CI machine. Two candidates that both run are the 3 × 2 plan of benchmarks/plan.py; the elastic
+    wall is tested in tests/test_placement.py, the flow in tests/test_cfd.py, the capture in tests/test_capture.py.
     """
     if database_url:
         pytest.skip("the plan is run once, on SQLite")

@@ -174,11 +174,13 @@ def wire_samples(deployed: DeployedFilter, cell_mm: float) -> Obstacles:
 def wall_near_wires(surface: SurfaceMesh, wires: Obstacles, *, cell_mm: float, size_mm: float,
                     clearance_mm: float) -> WallNearWires:
     """``surface``'s wall remeshed to ``cell_mm`` near the ``wires``, growing by :data:`WALL_GRADING` to ``size_mm``
-    then moved outward along its normals wherever a wire's surface comes nearer it than
-    ``clearance_mm``: by the shortfall (at most ``clearance_mm``, where a wire touches or enters the wall), spread
-    over :data:`SPREAD_RINGS` rings and smoothed. Cap rims do not move."""
+    (the rest of the wall is left as it is: remeshing all of it with MMG made the duplicated phantom's pinch, two
+    sheets 0.14 mm apart, fold a prism over), then moved outward along its normals wherever a wire's surface comes
+    nearer it than ``clearance_mm``: by the shortfall (at most ``clearance_mm``, where a wire touches or enters the
+    wall), spread over :data:`SPREAD_RINGS` rings and smoothed. Cap rims do not move."""
     sizes = np.clip(cell_mm + WALL_GRADING * np.maximum(wires.clearance_mm(surface.vertices_mm), 0), cell_mm, size_mm)
-    fine = remesh_to_sizes(surface, sizes, hausdorff_mm=WALL_HAUSDORFF_SHARE * size_mm)
+    near = (sizes[surface.faces] < size_mm).any(axis=1)
+    fine = remesh_to_sizes(surface, sizes, hausdorff_mm=WALL_HAUSDORFF_SHARE * size_mm, region=near)
     points = fine.vertices_mm
     wall = fine.faces[fine.face_patch == fine.patch_names.index("wall")]
     movable = np.zeros(len(points), bool)

@@ -152,31 +152,55 @@ def remesh_isotropic(surface: SurfaceMesh, params: RemeshParams | None = None) -
 
 
 def remesh_to_sizes(surface: SurfaceMesh, sizes_mm: np.ndarray, *, hausdorff_mm: float,
-                    gradation: float = 1.3) -> SurfaceMesh:
-    """Remesh ``surface`` so that its edges near each vertex are about ``sizes_mm`` (one per vertex, mm) long.
+                    region: np.ndarray | None = None, gradation: float = 1.3) -> SurfaceMesh:
+    """Remesh ``surface`` so that its edges near each vertex are about ``sizes_mm`` (one per vertex, mm) long; only
+    the triangles of ``region`` (a mask over the faces; all by default), the others kept exactly as they are.
 
     MMG's ``mmgs`` splits, collapses, swaps and moves on its own smooth model of the input, keeping the boundary
-    between patches as ridges (each patch is an MMG reference) and no farther than ``hausdorff_mm`` from it (a
-    planar cap stays planar; MMG refines wherever a coarser triangle would stray farther, so on a segmented,
-    slightly bumpy wall a small bound refines everything); ``gradation`` caps the ratio of neighbouring edges.
-    (Marking the caps' triangles as required made MMG 5.8 ignore the sizes altogether: the wall came out at
-    2.2 mm instead of 0.2–1 mm.)
+    between patches as ridges (each patch is an MMG reference), the region's border as required edges, and no
+    farther than ``hausdorff_mm`` from the input (a planar cap stays planar; MMG refines wherever a coarser triangle
+    would stray farther, so on a segmented, slightly bumpy wall a small bound refines everything); ``gradation``
+    caps the ratio of neighbouring edges. (Marking triangles as required made MMG 5.8 ignore the sizes altogether.)
 
     Raises EmptyResultError when MMG fails or the result is not closed and manifold though the input was.
     """
     sizes_mm = np.asarray(sizes_mm, float)
     if sizes_mm.shape != (len(surface.vertices_mm),) or not np.all(sizes_mm > 0):
         raise ValueError("one positive size per vertex")
-    mesh = mmgpy.MmgMeshS(np.ascontiguousarray(surface.vertices_mm, float), surface.faces.astype(np.int32))
-    mesh.set_triangles(surface.faces.astype(np.int32), (surface.face_patch + 1).astype(np.int32))
-    mesh.set_field("metric", sizes_mm.reshape(-1, 1))
+    region = np.ones(len(surface.faces), bool) if region is None else np.asarray(region, bool)
+    if not region.any():
+        return surface
+    used, local = np.unique(surface.faces[region], return_inverse=True)
+    local = local.reshape(-1, 3)
+    sides = np.sort(np.concatenate([local[:, [0, 1]], local[:, [1, 2]], local[:, [2, 0]]]), axis=1)
+    sides, count = np.unique(sides, axis=0, return_counts=True)
+    border = sides[count == 1]
+    mesh = mmgpy.MmgMeshS()
+    mesh.set_mesh_size(len(used), len(local), len(border))
+    mesh.set_vertices(np.ascontiguousarray(surface.vertices_mm[used], float))
+    mesh.set_triangles(local.astype(np.int32), (surface.face_patch[region] + 1).astype(np.int32))
+    if len(border):
+        mesh.set_edges(border.astype(np.int32), np.zeros(len(border), np.int32))
+    mesh.set_field("metric", sizes_mm[used].reshape(-1, 1))
+    if len(border):
+        mesh.set_required_edges(np.arange(len(border), dtype=np.int32))
     try:
         mesh.remesh(hausd=hausdorff_mm, hgrad=gradation, verbose=-1)
     except RuntimeError as exc:
         raise EmptyResultError(f"MMG could not remesh the surface: {exc}") from exc
-    triangles, references = mesh.get_triangles_with_refs()
-    remeshed = SurfaceMesh(mesh.get_vertices(), triangles.astype(np.int64), (references - 1).astype(np.int32),
-                           surface.patch_names)
+    points, (triangles, references) = mesh.get_vertices(), mesh.get_triangles_with_refs()
+    ids = len(surface.vertices_mm) + np.arange(len(points))  # new vertices after the old ones...
+    if len(border):  # ...but the border's own, which MMG kept where they were
+        ends = used[np.unique(border)]
+        offset, match = cKDTree(points).query(surface.vertices_mm[ends])
+        if offset.max() > 1e-9:
+            raise EmptyResultError(f"MMG moved the remeshed region's border by {offset.max():.2g} mm")
+        ids[match] = ends
+    faces = np.vstack([surface.faces[~region], ids[triangles]])
+    patches = np.concatenate([surface.face_patch[~region], references - 1])
+    kept, renumbered = np.unique(faces, return_inverse=True)
+    remeshed = SurfaceMesh(np.vstack([surface.vertices_mm, points])[kept], renumbered.reshape(-1, 3),
+                           patches.astype(np.int32), surface.patch_names)
     if is_closed_manifold(surface) and not is_closed_manifold(remeshed):
         raise EmptyResultError("MMG's remeshing did not keep the surface closed and manifold")
     return remeshed
