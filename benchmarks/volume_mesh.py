@@ -14,7 +14,8 @@ to benchmarks/results/volume_mesh.json.
 With ``--filter NAME`` the catalog design is first placed at the default site (apex 2 mm below the
 lowest renal vein) against a rigid wall (the elastic wall does not yet converge in every anatomy,
 issue 6) and the lumen is meshed around it; results go to volume_mesh_filter.json, with the
-placement's time, tilt and penetration and the share of the wires kept in the mesh.
+placement's time, tilt and penetration, the share of the wires kept in the mesh and how far the wall was moved
+out under them.
 """
 
 from __future__ import annotations
@@ -81,7 +82,8 @@ def one_case(anatomy: str, size_mm: float, filter_name: str | None = None) -> di
         "surface_triangles": int(len(surface.faces)),
         **placed,
         **({"filter": filter_name, "filter_kept_share": report.filter_kept_share,
-            "filter_patch_faces": report.patches["filter"], "warnings": report.warnings} if filter_name else {}),
+            "filter_patch_faces": report.patches["filter"], "wall_push_max_mm": report.wall_push_max_mm,
+            "wall_pushed_area_mm2": report.wall_pushed_area_mm2, "warnings": report.warnings} if filter_name else {}),
     }
 
 

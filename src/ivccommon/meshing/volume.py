@@ -60,8 +60,8 @@ it without a filter, 99.7 % once remeshed."""
 WALL_PATCHES = ("wall", FILTER)
 FILTER_LAYER_SLOPE = 0.5
 """With a filter, the layer stack may thin by this much per mm along the wall towards a wire (mm/mm): on the
-wall's finer cells near the wires a steeper taper keeps the full layers over more of the wall (96.5 % against 95 %
-at the default 0.25 on the G2X-like's 20 mm tube)."""
+wall's finer cells near the wires a steeper taper keeps the full layers over more of the wall (96.5 % against
+93.5 % at the default 0.25 on the G2X-like's 20 mm tube)."""
 KEPT_WARNING = 0.9
 FILTER_ATTEMPTS = 5
 """Wire surfaces tried (each evened out a little finer) before Gmsh's refusal of the core is final."""
