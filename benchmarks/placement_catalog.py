@@ -44,11 +44,14 @@ def main() -> None:
     parser.add_argument("--designs", default=",".join(catalog_names()))
     parser.add_argument("--anatomies", default=",".join(ALL_ANATOMIES))
     parser.add_argument("--rigid", action="store_true", help="a rigid vessel wall instead of the elastic one")
+    parser.add_argument("--tissue-support", type=float, default=0.0,
+                        help="surrounding tissue under the wall, N/mm³ (VesselWallParams.tissue_support_n_per_mm3)")
     parser.add_argument("--case-timeout-s", type=int, default=600, help="stop a case after this many seconds")
     parser.add_argument("--results", default="placement_catalog", help="results file name (without .json)")
     args = parser.parse_args()
     signal.signal(signal.SIGALRM, _time_out)
-    params = PlacementParams(wall=VesselWallParams(deformable=not args.rigid))
+    params = PlacementParams(wall=VesselWallParams(deformable=not args.rigid,
+                                                 tissue_support_n_per_mm3=args.tissue_support))
     designs = [d for d in args.designs.split(",") if d]
     anatomies = [a for a in args.anatomies.split(",") if a]
     payload: dict = {"params": params.model_dump(mode="json"), "designs": designs, "anatomies": anatomies,

@@ -56,14 +56,9 @@ from ivccommon.surface.mesh import SurfaceMesh, read_surface
 from ivccommon.surface.primitives import capped_tube
 
 DIAMETERS = (16.0, 20.0, 24.0, 28.0)
-# Known failure, issue 6 still open: the 16 mm tube's filter-wall coupling depends on the machine. On the AMD EPYC
-# machines of 2026-12-16 and 2026-12-21 (evening, AVX-512) its legs end pressing unevenly, a three-lobed section
-# (harmonic 3 at 0.196 mm against 0.170 mm for harmonic 6), though every leg touches, within 0.05 mm of the wall
-# and with the filter straight; on the machine of 2026-12-21 (afternoon) it was six-lobed. Only the evenness is
-# marked; not strict, so it reports when it passes again.
-SMALL_TUBE_KNOWN_FAILURE = pytest.mark.xfail(reason="16 mm tube: even pressing not robust across machines (#6)",
-                                             strict=False)
-DIAMETERS_MARKED = [pytest.param(d, marks=SMALL_TUBE_KNOWN_FAILURE) if d == 16.0 else d for d in DIAMETERS]
+# The 16 mm tube's legs used to end pressing unevenly on some machines (AMD EPYC with AVX-512: a three-lobed section,
+# harmonic 3 at 0.196 mm against 0.170 mm for harmonic 6) with the wall free of support; on the tissue support (the
+# default 5e-4 N/mm³) the same machine gives six even lobes, so the test is no longer marked.
 TOLERANCE_MM = 0.05
 
 
@@ -141,7 +136,7 @@ def test_centred_g2x_touches_with_every_leg_and_stays_straight(placed, diameter)
     assert 0.01 < result.prestrain_max < 0.06 and result.strain_max < result.prestrain_max
 
 
-@pytest.mark.parametrize("diameter", DIAMETERS_MARKED)
+@pytest.mark.parametrize("diameter", DIAMETERS)
 def test_the_centred_g2x_presses_evenly(placed, diameter):
     assert not placed[diameter][0].result.asymmetric
 
@@ -151,7 +146,7 @@ def test_leg_force_falls_as_the_vessel_widens(placed):
     assert all(a > b for a, b in zip(forces[:-1], forces[1:], strict=True)), forces
 
 
-@pytest.mark.parametrize("diameter", DIAMETERS_MARKED)
+@pytest.mark.parametrize("diameter", DIAMETERS)
 def test_the_leg_tip_cross_section_turns_six_lobed(placed, tubes, diameter):
     placement, _, _ = placed[diameter]
     legs = [m for m in placement.device.design.members if m.kind == "leg"]

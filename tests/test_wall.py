@@ -140,14 +140,18 @@ def test_thin_cylinder_scales_exactly_with_one_over_e():
     np.testing.assert_allclose(responses[0], responses[1], rtol=1e-8, atol=1e-12)
 
 
-def test_thin_cylinder_clamped_ends_shows_poisson_effect():
-    """Both ends clamped: no axial strain far from the ends, so w = pR²(1−ν²)/(Et) within 3%."""
+@pytest.mark.parametrize("support", [0.0, 5e-4, 5e-3])
+def test_thin_cylinder_clamped_ends_shows_poisson_effect(support):
+    """Both ends clamped: no axial strain far from the ends, so the hoop stiffness is Et/((1−ν²)R²) and, on
+    tissue support k (N/mm³, springs in parallel), w = p / (Et/((1−ν²)R²) + k) within 3% (k = 0: pR²(1−ν²)/(Et);
+    5e-4: the default, a third of the wall's hoop stiffness of 1.6e-3; 5e-3: three times it)."""
     radius, length, pressure = 10.0, 120.0, 4e-4
     surface = tube(radius, length, 64, 96)
-    wall = VesselWall(surface, poisson_ratio=NU)
+    wall = VesselWall(surface, poisson_ratio=NU, foundation_n_per_mm3=support)
     w = radial(surface, wall.solve_nodal(wall.pressure_load(pressure)), np.isclose(surface.vertices_mm[:, 2], 60.0))
-    expected = pressure * radius**2 * (1.0 - NU**2) / (E_VEIN * THICKNESS)
-    print(f"clamped ends: w = {w.mean():.6g} mm, pR²(1−ν²)/(Et) = {expected:.6g} mm, ratio {w.mean() / expected:.5f}")
+    expected = pressure / (E_VEIN * THICKNESS / ((1.0 - NU**2) * radius**2) + support)
+    print(f"clamped ends, support {support:g} N/mm³: w = {w.mean():.6g} mm, expected {expected:.6g} mm, "
+          f"ratio {w.mean() / expected:.5f}")
     assert abs(w.mean() / expected - 1.0) < 0.03
 
 

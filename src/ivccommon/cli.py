@@ -206,6 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     place.add_argument("--tilt-deg", type=float, help="deliberate tilt from the centerline, degrees")
     place.add_argument("--sheath-mm", type=float, help="inner diameter of the delivery sheath, mm (default 3)")
     place.add_argument("--rigid-wall", action="store_true", help="keep the vessel wall rigid")
+    place.add_argument("--tissue-support", type=float, metavar="N_PER_MM3",
+                       help="the tissue around the vein as springs under the wall, N/mm³ (default 5e-4; 0: none)")
 
     mesh = commands.add_parser(
         "mesh", help="CFD volume mesh: prism layers on the wall, tetrahedra inside, OpenFOAM polyMesh",
@@ -262,6 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="apex positions, mm below the lowest renal vein (default: 2)")
     plan.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     plan.add_argument("--rigid-wall", action="store_true", help="keep the vessel wall rigid")
+    plan.add_argument("--tissue-support", type=float, metavar="N_PER_MM3",
+                      help="the tissue around the vein as springs under the wall, N/mm³ (default 5e-4; 0: none)")
     plan.add_argument("--size-mm", type=float, default=None, help="global CFD cell size, mm (default 1)")
     plan.add_argument("--cores", type=int, default=None, help="MPI processes of the flow solver (default 1)")
     plan.add_argument("--max-iterations", type=int, default=None, help="flow solver iterations at most (3000)")
@@ -299,17 +303,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def _wall_params(args: argparse.Namespace):
+    """The vessel wall of ``--rigid-wall`` and ``--tissue-support``."""
+    from ivccommon.schemas import VesselWallParams
+
+    return _validated(VesselWallParams, deformable=not args.rigid_wall, tissue_support_n_per_mm3=args.tissue_support)
+
+
 def _place(args: argparse.Namespace) -> None:
     from ivccommon.devices.model import load_design
     from ivccommon.pipeline import place, vessel_centerline
     from ivccommon.placement.deploy import write_placement
-    from ivccommon.schemas import PlacementParams, VesselWallParams
+    from ivccommon.schemas import PlacementParams
     from ivccommon.surface.mesh import read_surface
 
     given = {"below_renal_mm": args.below_renal_mm, "apex_mm": args.apex, "axis": args.axis,
              "tilt_deg": args.tilt_deg, "sheath_diameter_mm": args.sheath_mm}
     params = _validated(PlacementParams, **{k: v for k, v in given.items() if v is not None},
-                        wall=VesselWallParams(deformable=not args.rigid_wall))
+                        wall=_wall_params(args))
     design = load_design(args.filter)
     progress = Progress("place")
     progress(0.0, f"reading {args.surface.name}")
@@ -407,7 +418,6 @@ def _plan(args: argparse.Namespace) -> None:
         PlanRequest,
         SegmentationParams,
         SurfaceParams,
-        VesselWallParams,
     )
 
     def given(**values):
@@ -415,7 +425,7 @@ def _plan(args: argparse.Namespace) -> None:
 
     request = _validated(
         PlanRequest, segmentation_job_id="cli", filters=args.filters, positions_below_renal_mm=args.positions,
-        placement=PlacementParams(wall=VesselWallParams(deformable=not args.rigid_wall)),
+        placement=PlacementParams(wall=_wall_params(args)),
         mesh=_validated(MeshParams, **given(size_mm=args.size_mm)),
         cfd=_validated(CfdParams, **given(cores=args.cores, max_iterations=args.max_iterations)),
         capture=_validated(CaptureParams, **given(releases=args.releases, clot_diameters_mm=args.clot_diameters_mm)))

@@ -314,6 +314,11 @@ class VesselWallParams(BaseModel):
     youngs_modulus_mpa: float = Field(0.26, gt=0, le=1000, description="E of the wall, MPa (the paper's 2.6e6 dyn/cm²)")
     poisson_ratio: float = Field(0.45, ge=0, lt=0.5, description="ν of the wall (assumed: veins are compressible)")
     thickness_mm: float = Field(0.5, gt=0, le=5, description="wall thickness, mm (assumed: no source found)")
+    tissue_support_n_per_mm3: float = Field(
+        5e-4, ge=0, le=1, description="the tissue around the vein as springs under the wall (a Winkler foundation), "
+        "N/mm³ = MPa per mm of outward wall displacement; 0: none. Assumed: a cavity of radius R = 10 mm expanding in "
+        "soft tissue of E = 7 kPa, ν = 0.45 resists with 2G/R = E/((1 + ν) R) = 5e-4"
+    )
     deformable: bool = Field(True, description="let the wall deform under the filter (false: a rigid wall)")
 
 

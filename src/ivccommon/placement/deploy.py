@@ -44,7 +44,8 @@ Procedure (:func:`place_filter`):
    in the result counts them.
 5. **Vein wall** (``params.wall.deformable``; the hub still held): see :class:`_WallCoupling`. The
    wall is a linear elastic shell (:class:`~ivccommon.placement.wall.VesselWall`) on the wall
-   triangles within ``WALL_MARGIN_MM`` of the contact points (cut edges clamped), loaded by the
+   triangles within ``WALL_MARGIN_MM`` of the contact points (cut edges clamped), on springs standing
+   for the tissue around the vein (``params.wall.tissue_support_n_per_mm3``), loaded by the
    equal and opposite contact forces, each spread over the wall within ``CONTACT_PATCH_MM`` of its
    contact point (a node stands for a length of wire; a point load dents the shell at the mesh scale).
    Coupling: first *monolithic and linearised* — the wall's normal flexibility between the contact
@@ -72,7 +73,10 @@ leg tips are kept on the lumen side of the wall within a penalty penetration); n
 contact (wire nodes only, the wire between nodes is not checked); no wire–wire contact; rigid sheath
 coaxial with the device, opening radially along the whole device (not withdrawn axially); linear
 elastic small-displacement wall (its displacements under a filter reach millimetres: a warning
-beyond ``LARGE_WALL_FRACTION`` of the vessel radius), no blood pressure or surrounding tissue; the
+beyond ``LARGE_WALL_FRACTION`` of the vessel radius), no blood pressure; the surrounding tissue as a
+Winkler foundation of assumed stiffness (its default, 5e-4 N/mm³, is a third of the 20 mm vein's own hoop
+stiffness; without it the stiff cobalt–chromium designs pushed the wall out by 8–17 mm and the filter–wall
+iteration crept or failed); the
 hub's axial position and spin are held throughout (frictionless contact cannot hold them). The
 penetration is reported against the smoothed wall the contact acts on (``max_wall_penetration_mm``)
 and against the wall's triangles (``max_mesh_penetration_mm``: the facets of a sharply dented wall
@@ -1191,6 +1195,7 @@ class _WallCoupling:
             youngs_modulus_mpa=wall.youngs_modulus_mpa,
             poisson_ratio=wall.poisson_ratio,
             thickness_mm=wall.thickness_mm,
+            foundation_n_per_mm3=wall.tissue_support_n_per_mm3,
         )
         self.shell.factorise()
         self.face_map = np.full(len(check.wall.faces), -1, dtype=np.int64)
