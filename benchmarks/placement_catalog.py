@@ -1,12 +1,14 @@
 """Every catalog design placed in every phantom anatomy with default settings (no manual tuning).
 
     .venv/bin/python benchmarks/placement_catalog.py [--designs g2x-like,...] [--anatomies idealized,...]
-                                                     [--rigid] [--case-timeout-s 600] [--results NAME]
+                                                     [--rigid] [--tissue-support 5e-4] [--case-timeout-s 600]
+                                                     [--results NAME]
 
 For each anatomy of :data:`ivccommon.imaging.phantom.ALL_ANATOMIES`: ``make_phantom(anatomy)`` →
 :func:`ivccommon.pipeline.build_surface` of the truth label → ``compute_centerline(truth)`` →
 :func:`ivccommon.placement.site.placement_site` with default :class:`PlacementParams` (apex 2 mm below
-the lowest renal vein, 3 mm sheath, elastic wall; ``--rigid`` for a rigid wall). Each design is crimped
+the lowest renal vein, 3 mm sheath, elastic wall on the default tissue support; ``--rigid`` for a rigid wall,
+``--tissue-support`` for another support). Each design is crimped
 once (:func:`~ivccommon.placement.deploy.crimp_for_placement`) and placed in every anatomy
 (:func:`~ivccommon.placement.deploy.place_filter`). Per case: success or the error (type and message),
 tilt, penetration, min/max leg force, wall displacement, warnings, the time and the last progress
@@ -44,8 +46,8 @@ def main() -> None:
     parser.add_argument("--designs", default=",".join(catalog_names()))
     parser.add_argument("--anatomies", default=",".join(ALL_ANATOMIES))
     parser.add_argument("--rigid", action="store_true", help="a rigid vessel wall instead of the elastic one")
-    parser.add_argument("--tissue-support", type=float, default=0.0,
-                        help="surrounding tissue under the wall, N/mm³ (VesselWallParams.tissue_support_n_per_mm3)")
+    parser.add_argument("--tissue-support", type=float, default=VesselWallParams().tissue_support_n_per_mm3,
+                        help="the tissue around the vein, N/mm³ (VesselWallParams.tissue_support_n_per_mm3)")
     parser.add_argument("--case-timeout-s", type=int, default=600, help="stop a case after this many seconds")
     parser.add_argument("--results", default="placement_catalog", help="results file name (without .json)")
     args = parser.parse_args()
