@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/placement.py [--repeats 1] [--anatomy idealized]
 
 Two cases, each :func:`ivccommon.placement.deploy.place_filter` with default settings (3 mm sheath,
-nitinol at 37 °C, linear elastic wall E = 0.26 MPa, ν = 0.45, t = 0.5 mm):
+nitinol at 37 °C, linear elastic wall E = 0.26 MPa, ν = 0.45, t = 0.5 mm on tissue support of 5e-4 N/mm³):
 
 - a straight capped 24 mm tube (120 mm long, 0.8 mm triangles), the apex on its axis;
 - the idealized phantom: ``make_phantom(anatomy)`` → :func:`ivccommon.pipeline.build_surface` of the

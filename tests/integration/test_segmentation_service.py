@@ -249,11 +249,13 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
     → capture) in the worker processes, a candidate that fails does not hold the plan up, and the last to finish
     queues the plan's report.
 
-    Once, on SQLite (the database is not what this tests), on a rigid wall, with a coarse mesh (2 mm, 5 layers),
-    the fewest solver iterations and one candidate that fits (the G2X-like 2 mm below the renal veins) beside one
-    refused by the placement's checks (60 mm: its legs would reach the iliac confluence): a candidate costs
-    minutes of the CI machine. Two candidates that both run are the 3 × 2 plan of benchmarks/plan.py; the elastic
-    wall is tested in tests/test_placement.py, the flow in tests/test_cfd.py, the capture in tests/test_capture.py.
+    Once, on SQLite (the database is not what this tests), on the default elastic wall (on the segmented phantom it
+    placed in 166 s where the rigid wall took 285 s, side by side on the loaded machine), with a coarse mesh (2 mm,
+    5 layers), the fewest solver iterations and one candidate that fits (the G2X-like 2 mm below the renal veins)
+    beside one refused by the placement's checks (60 mm: its legs would reach the iliac confluence): a candidate
+    costs minutes of the CI machine. Two candidates that both run are the 3 × 2 plan of benchmarks/plan.py; the
+    wall's physics is tested in tests/test_placement.py, the flow in tests/test_cfd.py, the capture in
+    tests/test_capture.py.
     """
     if database_url:
         pytest.skip("the plan is run once, on SQLite")
@@ -263,7 +265,7 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
     segmented = wait_for(client, segment(client, study["id"], phantom.info.seeds["ivc_infrarenal"])["id"], worker)
     assert segmented["state"] == "succeeded", (segmented, worker_log.read_text()[-3000:])
     body = {"segmentation_job_id": segmented["id"], "filters": ["g2x-like"],
-            "positions_below_renal_mm": [2.0, 60.0], "placement": {"wall": {"deformable": False}},
+            "positions_below_renal_mm": [2.0, 60.0],
             "mesh": {"size_mm": 2.0, "layers": 5},
             "cfd": {"max_iterations": 10}, "capture": {"releases": 20, "clot_diameters_mm": [5.0]}}
     assert client.post("/v1/plans", json={**body, "filters": ["g2x-like", "nonexistent"]},
@@ -311,6 +313,7 @@ def test_a_plan_places_meshes_solves_and_ranks_its_candidates_through_the_servic
         assert {"polyMesh/boundary", "polyMesh/faces", "polyMesh/owner", "polyMesh/points"} <= set(files.namelist())
     result = client.get(artifacts["placement.json"]["url"], headers=auth()).json()
     assert result["max_wall_penetration_mm"] <= 0.05 and result["tilt_deg"] < 15.0
+    assert result["max_wall_displacement_mm"] > 0.0  # the wall yields
     legs = [m for m in result["members"] if m["kind"] == "leg"]
     assert len(legs) == 6 and all(m["in_contact"] for m in legs)
     (tmp_path / "vessel.vtp").write_bytes(client.get(artifacts["vessel_deformed.vtp"]["url"], headers=auth()).content)
