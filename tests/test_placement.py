@@ -257,8 +257,10 @@ def test_a_cobalt_chromium_design_pushes_the_soft_wall_out_and_rests_centred(pla
     assert result.leg_force_min_n > 5 * placed[20.0][0].result.leg_force_max_n
     assert 3.0 < result.max_wall_displacement_mm < 10.0  # the wall yields by millimetres (warned as large)
     assert any("beyond the small displacements" in w for w in result.warnings)
-    # the iteration stalls at its floor (warned: 0.05–0.06 mm of 6.8 mm), and the wires rest within 0.1 mm of the wall
-    assert result.max_wall_penetration_mm < 0.1
+    # on the tissue support the iteration converges (5.5 mm; without it, it stalled at 0.05–0.06 mm of 6.8 mm and the
+    # wires crossed the wall by up to 0.1 mm)
+    assert not any("stalled" in w for w in result.warnings)
+    assert result.max_wall_penetration_mm < TOLERANCE_MM
 
 
 # ----------------------------------------------------------------- oval tube
