@@ -58,14 +58,13 @@ def phantom_case(anatomy: str) -> tuple[SurfaceMesh, Centerline, dict]:
 
 def summary(result) -> dict:
     """The figures of a placement result that the placement benchmarks record."""
-    legs = [m for m in result.members if m.kind == "leg"]
     return {
         "tilt_deg": result.tilt_deg,
         "max_wall_penetration_mm": result.max_wall_penetration_mm,
         "max_mesh_penetration_mm": result.max_mesh_penetration_mm,
         "prestrain_max": result.prestrain_max,
         "strain_max": result.strain_max,
-        "legs_in_contact": f"{result.legs_in_contact}/{len(legs)}",
+        "legs_in_contact": f"{result.legs_in_contact}/{result.legs}",
         "leg_force_min_n": result.leg_force_min_n,
         "leg_force_max_n": result.leg_force_max_n,
         "asymmetry": result.asymmetry,

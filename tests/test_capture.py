@@ -155,6 +155,16 @@ def test_capture_json_pictures_and_paths_are_written(captures):
         assert (root / "out_greenfield-like" / name).stat().st_size > 1000
 
 
+def test_a_design_without_legs_is_reported_by_its_members(captures):
+    """The double basket's placement (made for the capture above) counts all 42 members as anchoring, and its
+    warnings call them members, not legs."""
+    _, root = captures
+    placed = json.loads((root / "trapease-like" / "placement.json").read_text())
+    assert placed["legs"] == 42 and 0 < placed["legs_in_contact"] < 42
+    assert any(w.startswith(f"{42 - placed['legs_in_contact']} of 42 members do not touch") for w in placed["warnings"])
+    assert not any(" legs " in w for w in placed["warnings"])
+
+
 def test_bad_input_is_refused(tube_flow, tmp_path):
     _, root = tube_flow
     with pytest.raises(InvalidInputError, match="holds no flow result"):

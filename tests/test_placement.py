@@ -179,6 +179,7 @@ def test_the_wall_iteration_converged_to_its_tolerance(placed):
         assert last["law_offset_mm"] <= 0.01  # the wires rest on the wall shape reported, not beyond it
         assert result.wall_iterations == len(result.wall_history) >= 2
         assert result.apex_holder_scale == 0.0  # the hub was released completely
+        assert result.wall_tissue_support_n_per_mm3 == VesselWallParams().tissue_support_n_per_mm3 > 0.0
 
 
 def test_a_wall_iteration_at_its_floor_is_accepted_and_one_still_falling_is_not():
@@ -210,6 +211,7 @@ def test_progress_runs_through_every_phase_in_order(placed):
 def test_rigid_wall_stays_put_and_the_legs_press_harder(rigid, placed, tubes):
     result = rigid.result
     assert not result.wall_deformable and result.max_wall_displacement_mm == 0.0 and result.wall_iterations == 0
+    assert result.wall_tissue_support_n_per_mm3 is None
     assert np.array_equal(rigid.vessel_surface.vertices_mm, tubes[24.0].vertices_mm)
     assert result.max_mesh_penetration_mm < TOLERANCE_MM  # against the very triangles
     assert result.max_wall_penetration_mm < TOLERANCE_MM

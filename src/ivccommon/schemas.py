@@ -548,6 +548,8 @@ class PlacementResult(BaseModel):
     total_contact_force_n: float = Field(description="sum of the magnitudes of all contact forces, N")
     radial_force_n: float = Field(description="sum of the contact forces' components towards the deployed axis, N")
     wall_deformable: bool
+    wall_tissue_support_n_per_mm3: float | None = Field(
+        None, description="the springs for the tissue around the deformable wall, N/mm³ (None: a rigid wall)")
     max_wall_displacement_mm: float = Field(description="largest displacement of the vein wall, mm (0: rigid)")
     wall_iterations: int = Field(description="staggered filter–wall iterations (0: rigid wall)")
     wall_change_mm: float | None = Field(description="last change of the wall displacement, mm")

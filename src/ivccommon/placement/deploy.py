@@ -1506,10 +1506,11 @@ def _outputs(
             f"a wire crosses the vessel wall by {max_pen:.3f} mm, more than the {PENETRATION_TOLERANCE_MM:g} mm "
             "tolerance" + ("" if params.wall.deformable else " (raise penalty_factor)")
         )
+    noun = "legs" if any(m.kind == "leg" for m in design.members) else "members"  # without legs, every member anchors
     if len(legs) and legs_touching < len(legs):
         missing = [name for name in legs if not next(m for m in members if m.name == name).in_contact]
         warnings.append(
-            f"{len(missing)} of {len(legs)} legs do not touch the wall ({', '.join(missing[:6])}): poor anchoring"
+            f"{len(missing)} of {len(legs)} {noun} do not touch the wall ({', '.join(missing[:6])}): poor anchoring"
         )
     if tilt > TILT_LIMIT_DEG:
         warnings.append(f"the deployed filter is tilted {tilt:.1f}° from the centerline (> {TILT_LIMIT_DEG:g}°: "
@@ -1517,7 +1518,7 @@ def _outputs(
     asymmetric = asymmetry is not None and asymmetry > ASYMMETRY_WARNING
     if asymmetric:
         warnings.append(
-            f"the legs press on the wall unevenly: contact forces {1000 * leg_forces.min():.1f}–"
+            f"the {noun} press on the wall unevenly: contact forces {1000 * leg_forces.min():.1f}–"
             f"{1000 * leg_forces.max():.1f} mN (asymmetry {asymmetry:.2f}); the vessel is not round at the landing zone"
         )
     largest = float(np.linalg.norm(displacement, axis=1).max(initial=0.0))
@@ -1585,6 +1586,7 @@ def _outputs(
         total_contact_force_n=round(float(magnitude[touching].sum()), 8),
         radial_force_n=round(radial_force, 8),
         wall_deformable=bool(params.wall.deformable),
+        wall_tissue_support_n_per_mm3=float(params.wall.tissue_support_n_per_mm3) if params.wall.deformable else None,
         max_wall_displacement_mm=round(float(np.linalg.norm(displacement, axis=1).max(initial=0.0)), 6),
         wall_iterations=len(wall_history),
         wall_change_mm=maybe(wall_change, 6),

@@ -83,6 +83,8 @@ PLAN_ASSUMPTIONS = [
     "the pressure part of the flow sub-score is relative to this plan's lowest pressure drop",
     "a stagnation zone of 20 mm behind the filter scores 0 (an assumed scale, about a filter cone's length)",
     f"the vein wall is {WALL_THICKNESS_MM} mm thick (assumed; no source found)",
+    "the deformable vein wall rests on springs for the tissue around it (placement.json "
+    "wall_tissue_support_n_per_mm3; assumed, no source found)",
     "wall shear stress, recirculation volume, contact forces and strains are shown but not scored",
 ]
 
