@@ -401,6 +401,7 @@ def drive_parameter(
     stats: ContinuationStats | None = None,
     error: type[IvcError] = CrimpError,
     damping: ViscousDamping | None = None,
+    damped_max_solves: int = DAMPED_MAX_SOLVES,
 ) -> SolverResult:
     """Take a parameter of the external forces from ``current`` to ``target``: one equilibrium per change.
 
@@ -423,7 +424,8 @@ def drive_parameter(
     changes that converge shrink towards the jump and the continuation crawls; letting the filter move
     there in several damped solves does. Where the equilibrium is nearly neutral (a frictionless
     filter's tilt), damped solves may settle on another equilibrium than the continuation would have
-    reached.
+    reached. A settling that has not reached the undamped equilibrium in ``damped_max_solves`` solves
+    fails the change, which is then halved.
     """
     h = target - current
     small = abs(h) * DAMPED_BELOW_SHARE
@@ -436,7 +438,8 @@ def drive_parameter(
         if not result.converged and damping is not None and (
                 failures == max_cutbacks or small_failures >= DAMPED_AFTER_FAILURES):
             small_failures = 0
-            settled, spent, message = damping.settle(solver, lambda x, value=trial: apply(value, x))
+            settled, spent, message = damping.settle(solver, lambda x, value=trial: apply(value, x),
+                                                     max_solves=damped_max_solves)
             if stats is not None:
                 stats.iterations += spent
                 stats.damped += 1

@@ -130,6 +130,9 @@ WALL_ABSOLUTE_TOLERANCE_MM = 0.005
 WALL_OFFSET_TOLERANCE_MM = 0.01  # at convergence the law's wall, C (λ − λ_ref), lies within this of the wall shape
 WALL_MAX_ITERATIONS = 150  # a stiff design on the soft wall creeps to its fixed point over ~100 iterations of ~0.5 s
 WALL_STEP_LIMIT_MM = 2.0  # one wall update moves no vertex farther than this
+WALL_DAMPED_MAX_SOLVES = 40  # a wall change not settled in this many damped solves is halved instead (a smaller move
+# of the wall; the release's snaps keep crimp.DAMPED_MAX_SOLVES). The TrapEase-like in idealized spent 154 s in three
+# settles of one wall change and was stopped; with 40 it placed in 257 s
 WALL_STALL_ITERATIONS = 15  # the change not a tenth below its smallest for this many iterations: stalled
 WALL_STALL_TOLERANCE = 0.03  # a stalled iteration is accepted at this share of the largest displacement (warned)
 FLEXIBILITY_UPDATE_MM = 2.0  # the flexibility is computed again where contact points slid farther than this
@@ -1245,7 +1248,8 @@ class _WallCoupling:
     def _drive(self, apply: Callable[[float, np.ndarray | None], None], label: str) -> SolverResult:
         sheathed = self.sheathed
         return drive_parameter(sheathed.solver, apply, 0.0, 1.0, max_cutbacks=8, failure=self._failure(label),
-                               stats=sheathed.stats, error=PlacementError, damping=sheathed.damping)
+                               stats=sheathed.stats, error=PlacementError, damping=sheathed.damping,
+                               damped_max_solves=WALL_DAMPED_MAX_SOLVES)
 
     def start(self, deployed: SolverResult, report: Callable[[str, float, str], None]) -> SolverResult:
         """Couple the candidates and scale the wall's compliance in (``report(phase, fraction, message)`` as each of
