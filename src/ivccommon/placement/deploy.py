@@ -76,8 +76,8 @@ elastic small-displacement wall (its displacements under a filter reach millimet
 beyond ``LARGE_WALL_FRACTION`` of the vessel radius), no blood pressure; the surrounding tissue as a
 Winkler foundation of assumed stiffness (its default, 5e-4 N/mm³, is a third of the 20 mm vein's own hoop
 stiffness; without it the stiff cobalt–chromium designs pushed the wall out by 8–17 mm and the filter–wall
-iteration crept or failed); the
-hub's axial position and spin are held throughout (frictionless contact cannot hold them). The
+iteration crept or failed); the hub's axial position and spin are held throughout (frictionless contact
+cannot hold them). The
 penetration is reported against the smoothed wall the contact acts on (``max_wall_penetration_mm``)
 and against the wall's triangles (``max_mesh_penetration_mm``: the facets of a sharply dented wall
 cut the wire by their sagitta).
