@@ -26,6 +26,7 @@ mesh without that symmetry tilts the filter by a fraction of a degree (reported,
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import numpy as np
@@ -38,6 +39,7 @@ from ivccommon.imaging.phantom import make_phantom
 from ivccommon.meshing.filter import load_deployed
 from ivccommon.pipeline import build_surface
 from ivccommon.placement.deploy import (
+    PENETRATION_TOLERANCE_MM,
     WALL_STALL_ITERATIONS,
     PlacementError,
     SmoothWall,
@@ -327,17 +329,33 @@ def test_the_default_axis_follows_the_vein_over_the_device_length(design):
     assert angle == pytest.approx(10.0, abs=0.01)
 
 
-def test_a_crimped_filter_longer_than_the_room_below_the_apex_is_refused_by_name():
-    """The TrapEase-like is 65.6 mm long in its 3 mm sheath (50 mm free); the retroaortic phantom's infrarenal IVC
-    runs 59.4 mm below the default apex, so the crimped far end meets the iliac carina."""
-    trapease = catalog_design("trapease-like")
-    phantom = make_phantom("retroaortic")
-    surface = build_surface(phantom.truth, SurfaceParams()).surface
-    site = placement_site(compute_centerline(phantom.truth), PlacementParams(), trapease)
-    refusal = (r"\(66 mm long in its 3 mm sheath\) does not fit the vessel at the site: it crosses the wall by "
-               r"[\d.]+ mm 6\d mm below the apex, past the iliac confluence \(59 mm below the apex\)")
-    with pytest.raises(InvalidInputError, match=refusal):
-        place_filter(surface, trapease, site, PlacementParams())
+def closed_tube(radius_mm: float, end_mm: float) -> SurfaceMesh:
+    """A round tube from z = -30 mm to ``end_mm`` whose far cap is vessel wall (a blind end, as the iliac carina
+    is to a straight sheath)."""
+    tube = capped_tube(radius_mm, length_mm=30.0 + end_mm)
+    patch = np.where(tube.face_patch == tube.patch_names.index("outlet"), 0, tube.face_patch).astype(np.int32)
+    return SurfaceMesh(tube.vertices_mm, tube.faces, patch, tube.patch_names)
+
+
+def test_wires_the_straight_sheath_puts_beyond_the_wall_are_let_through_and_come_back(design, crimped):
+    """The G2X-like is 46.8 mm long free and 51.1 mm in its 3 mm sheath. A blind end 50.8 mm below the apex is
+    crossed by the crimped leg tips only (the TrapEase-like at the retroaortic phantom's carina, 59–62 mm below the
+    apex); the release draws them back, and the placement is the open tube's. At 49.5 mm the released legs still
+    reach past it: they are pushed back onto it."""
+    rigid = PlacementParams(wall=VesselWallParams(deformable=False))
+    free_legs = place_filter(capped_tube(12.0), design, centred_site(), rigid, crimped=crimped).result
+    through = place_filter(closed_tube(12.0, 50.8), design, centred_site(), rigid, crimped=crimped).result
+    crossed = [w for w in through.warnings if "in the model's straight 3 mm sheath" in w]
+    assert len(crossed) == 1 and "(51 mm long, 46.84 mm free) crosses the wall from 51 mm below the apex" in crossed[0]
+    assert not any("pushed back" in w for w in through.warnings)
+    assert through.legs_in_contact == 6 and through.max_wall_penetration_mm < PENETRATION_TOLERANCE_MM
+    assert through.tilt_deg < 1.0
+    assert through.leg_force_max_n == pytest.approx(free_legs.leg_force_max_n, rel=0.01)  # the blind end untouched
+    pushed = place_filter(closed_tube(12.0, 49.5), design, centred_site(), rigid, crimped=crimped).result
+    assert any(re.search(r"^\d+ wire nodes of those let through rested up to 0\.\d+ mm beyond the wall after the "
+                         "release and were pushed back$", w) for w in pushed.warnings)
+    assert pushed.legs_in_contact == 6 and pushed.max_wall_penetration_mm < PENETRATION_TOLERANCE_MM
+    assert pushed.leg_force_max_n > 2.0 * free_legs.leg_force_max_n  # the leg tips press on the blind end too
 
 
 def test_bad_sites_and_surfaces_are_refused(design, tubes):
@@ -403,6 +421,38 @@ def test_the_contact_tangent_is_minus_the_force_derivative():
     contact.set_state(scale=0.7)
     error, scale = tangent_error(contact, points)
     assert error < 1e-5 * scale
+
+
+def test_nodes_let_through_the_wall_come_back_under_the_law_without_a_jump():
+    contact, points = contact_on_tube()
+    rotations = np.tile(np.eye(3), (len(points), 1, 1))
+    pressing = contact.pressing(points)
+    force, _ = contact(points, rotations)
+    pen, _ = contact._law(points)
+    contact.allowance = np.where(pressing, np.inf, 0.0)
+    through_force, through_stiffness = contact(points, rotations)
+    assert not contact.pressing(points).any()
+    assert np.abs(through_force[pressing]).max() == 0.0
+    assert np.array_equal(through_force[~pressing], force[~pressing])  # the others as before
+    assert through_stiffness.nnz == 0  # only the pressing nodes had stiffness
+    # admitted only where the law finds them inside the lumen (no force jumps in)
+    assert np.allclose(contact.admit(points), pen[pressing])
+    inside = points.copy()
+    first = int(np.flatnonzero(pressing)[0])
+    inside[first, :2] *= 0.5
+    assert len(contact.admit(inside)) == int(pressing.sum()) - 1
+    assert contact.allowance[first] == 0.0
+    # a finite allowance shifts the law: at the penetration itself no force, at zero the full law
+    contact.allowance = np.where(pressing, pen, 0.0)
+    assert not contact.pressing(points).any()
+    contact.allowance = 0.5 * np.where(pressing, pen, 0.0)
+    half, _ = contact(points, rotations)
+    assert np.allclose(np.linalg.norm(half[pressing, :3], axis=1), 0.5 * np.linalg.norm(force[pressing, :3], axis=1))
+    error, scale = tangent_error(contact, points)
+    assert error < 1e-5 * scale
+    assert len(contact.admit(0.5 * points)) == 0
+    contact.allowance = None
+    assert np.array_equal(contact(points, rotations)[0], force)
 
 
 def test_the_smooth_wall_distance_matches_a_cylinder():

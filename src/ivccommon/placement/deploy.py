@@ -23,8 +23,13 @@ Procedure (:func:`place_filter`):
 3. **Transfer**: a rigid motion of the crimped state, device +z → site axis and apex → site apex.
    Computationally the vessel is moved instead (x_device = Rᵀ (x − apex)), which is the same
    motion; the device's x axis points along the component of the vessel frame's +x (patient left)
-   perpendicular to the site axis (+y if the axis is along x). Every crimped wire must then be inside
-   the lumen.
+   perpendicular to the site axis (+y if the axis is along x). The sheath of a delivery follows the
+   vein to the access site, the model's is straight: where crimping has lengthened the device past
+   the room below the apex (the TrapEase-like, 66 mm crimped, 50 mm free, at the retroaortic
+   phantom's iliac carina), crimped wires cross the wall. Those are let through (no contact, warned)
+   until the release brings them back into the lumen; any still beyond it after the release are
+   pushed back, their allowed penetration eased from where they rest to zero. Up to the free length
+   :func:`check_site` keeps the lumen wider than the sheath.
 4. **Release** (reference paper, step 2): the sheath radius grows back in ``release_steps`` equal
    steps to beyond the free radius (once no wire touches it, it opens at once); arms and legs stop
    at the vessel wall through :class:`WallContact`, a frictionless penalty contact of every free
@@ -70,8 +75,8 @@ Procedure (:func:`place_filter`):
 
 Assumptions and limits: quasi-static, isothermal; frictionless contact (no hook anchoring: hooks and
 leg tips are kept on the lumen side of the wall within a penalty penetration); node-to-surface
-contact (wire nodes only, the wire between nodes is not checked); no wire–wire contact; rigid sheath
-coaxial with the device, opening radially along the whole device (not withdrawn axially); linear
+contact (wire nodes only, the wire between nodes is not checked); no wire–wire contact; rigid straight
+sheath coaxial with the device, opening radially along the whole device (not withdrawn axially); linear
 elastic small-displacement wall (its displacements under a filter reach millimetres: a warning
 beyond ``LARGE_WALL_FRACTION`` of the vessel radius), no blood pressure; the surrounding tissue as a
 Winkler foundation of assumed stiffness (its default, 5e-4 N/mm³, is a third of the 20 mm vein's own hoop
@@ -392,6 +397,7 @@ class WallContact:
     plane_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     plane_normals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     plane_weight: float = 0.0
+    allowance: np.ndarray | None = None  # (p,) mm of penetration the law lets through (inf: no contact at all)
     _glued: np.ndarray | None = field(default=None, repr=False)
     _last_active: np.ndarray | None = field(default=None, repr=False)
     _far_from: np.ndarray | None = field(default=None, repr=False)  # (p, 3) where each node's bound was taken
@@ -462,7 +468,24 @@ class WallContact:
             plane = np.einsum("pk,pk->p", self.plane_normals, self.plane_points - points[c])
             f[c] = w * plane + (1.0 - w) * f[c]
             grad[c] = -w * self.plane_normals + (1.0 - w) * grad[c]
-        return self.half_size - f, grad
+        pen = self.half_size - f
+        if self.allowance is not None:
+            pen -= self.allowance
+            grad[np.isinf(self.allowance)] = 0.0
+        return pen, grad
+
+    def admit(self, positions: np.ndarray) -> np.ndarray:
+        """Put the nodes let through the wall (infinite allowance) that are inside the lumen at ``positions`` back
+        under the law (their penetration ≤ 0: no force jumps); the law's penetrations (mm) of those still let
+        through."""
+        if self.allowance is None:
+            return np.zeros(0)
+        allowance, self.allowance = self.allowance, None
+        pen, _ = self._law(np.asarray(positions, dtype=float)[self.nodes])
+        through = np.isinf(allowance) & (pen > 0.0)
+        allowance[np.isinf(allowance) & ~through] = 0.0
+        self.allowance = allowance if allowance.any() else None
+        return pen[through]
 
     def _hessian(self, points: np.ndarray, chosen_mask: np.ndarray) -> np.ndarray:
         """∇²f (p, 3, 3) of the law at the ``chosen_mask`` nodes (central differences of the analytic gradient,
@@ -877,6 +900,26 @@ def _wall_region(check: SiteCheck, contact_points: np.ndarray) -> tuple[np.ndarr
     return keep, vertex_ids, local.reshape(-1, 3)
 
 
+def _push_back(contact: WallContact, sheathed: SheathedDevice, beyond: np.ndarray, max_cutbacks: int) -> SolverResult:
+    """The equilibrium with the nodes still let through the wall (infinite allowance, ``beyond`` mm past it) under
+    the full law: their allowance set to ``beyond`` (no force), then eased to zero."""
+    start = contact.allowance.copy()
+    start[np.isinf(start)] = beyond
+
+    def ease(value: float, positions: np.ndarray | None) -> None:
+        contact.allowance = None if value >= 1.0 else (1.0 - value) * start
+        if positions is not None:
+            contact.set_state(positions=positions)
+
+    def failure(trial: float, current: float, cutbacks: int, message: str) -> str:
+        return (f"release: the wires let through the wall, up to {beyond.max():.2f} mm beyond it, could not be "
+                f"pushed back ({100 * trial:.0f} % of the way, after {cutbacks} cutbacks: {message})")
+
+    ease(0.0, sheathed.solver.positions)
+    return drive_parameter(sheathed.solver, ease, 0.0, 1.0, max_cutbacks=max_cutbacks, failure=failure,
+                           stats=sheathed.stats, error=PlacementError, damping=sheathed.damping)
+
+
 def _current(solver) -> SolverResult:
     """The solver's (converged) current state as a result: a step with nothing changed."""
     return solver.load_control(n_steps=1, load_factor=solver.load_factor)
@@ -1042,16 +1085,20 @@ def place_filter(
     half = device.node_half_size[nodes]
     contact = WallContact(device.n_nodes, nodes, half, sheathed.stiffness, check.wall,
                           SmoothWall(check.vertices, check.wall.faces))
-    crossing = contact.penetration(crimped_state.positions)
-    if crossing.max() > 0.0:
-        depth = float(crimped_state.positions[nodes[int(np.argmax(crossing))], 2])  # below the apex, mm
+    # the sheath of the delivery follows the vein to the access site, the model's is straight: beyond the free
+    # length (check_site keeps the lumen wider than the sheath up to it) it may cross the wall, past the iliac
+    # confluence; the wires there are let through until the release brings them back into the lumen
+    through = contact.penetration(crimped_state.positions) > 0.0
+    if through.any():
+        contact.allowance = np.where(through, np.inf, 0.0)
+        depth = float(crimped_state.positions[nodes[through], 2].min())  # below the apex, mm
         where = f"{depth:.0f} mm below the apex"
-        if site.landing_length_mm is not None and depth > site.landing_length_mm:
-            where += f", past the iliac confluence ({site.landing_length_mm:.0f} mm below the apex)"
-        raise InvalidInputError(
-            f"the crimped filter ({crimped_state.positions[:, 2].max():.0f} mm long in its "
-            f"{params.sheath_diameter_mm:g} mm sheath) does not fit the vessel at the site: it crosses the wall by "
-            f"{crossing.max():.2f} mm {where}; choose another apex or axis"
+        if site.landing_length_mm is not None:
+            where += f" (the iliac confluence {site.landing_length_mm:.0f} mm)"
+        warnings.append(
+            f"the crimped filter ({crimped_state.positions[:, 2].max():.0f} mm long, {design.length_mm:g} mm free) "
+            f"crosses the wall from {where} in the model's straight {params.sheath_diameter_mm:g} mm sheath (a real "
+            "one follows the vein): those wires were let through the wall until the release brought them back"
         )
     device.model.add_external(contact)
     sheathed.damping = ViscousDamping(device.n_nodes, initial=DAMPING_FACTOR * sheathed.stiffness)
@@ -1064,6 +1111,7 @@ def place_filter(
     release_travel = max(sheathed.open_radius - sheathed.sheath_radius, _TINY)
 
     def release_step(previous: float, radius: float, result: SolverResult) -> None:
+        contact.admit(result.positions)
         report("release", (radius - sheathed.sheath_radius) / release_travel, f"sheath Ø {2 * radius:.2f} mm")
 
     try:
@@ -1077,6 +1125,11 @@ def place_filter(
                 break
     except CrimpError as error:
         raise PlacementError(f"release: {error}") from None
+    beyond = contact.admit(released.positions)
+    if len(beyond):
+        released = _push_back(contact, sheathed, beyond, max_cutbacks)
+        warnings.append(f"{len(beyond)} wire nodes of those let through rested up to {beyond.max():.2f} mm beyond "
+                        "the wall after the release and were pushed back")
     lap("release")
 
     # 5. the vein wall, the hub still held by the delivery system
