@@ -40,6 +40,7 @@ from ivccommon.meshing.filter import load_deployed
 from ivccommon.pipeline import build_surface
 from ivccommon.placement.deploy import (
     PENETRATION_TOLERANCE_MM,
+    WALL_MAX_ITERATIONS,
     WALL_STALL_ITERATIONS,
     PlacementError,
     SmoothWall,
@@ -197,6 +198,24 @@ def test_a_wall_iteration_at_its_floor_is_accepted_and_one_still_falling_is_not(
     too_far = [v * 3.0 for v in floor]  # the same floor at 0.3–0.6 mm: above 3 % of 6.9 mm (0.21 mm)
     assert not any(wall_iteration_stalled(too_far[:n], 6.9) for n in range(1, len(too_far) + 1))
     assert wall_iteration_stalled(too_far, 25.0)  # …within 3 % of a larger displacement
+    # TrapEase-like in the left-sided phantom (2026-12-24, 42 rails on the wall): its minima still fall by a tenth
+    # now and then, so it never stalls by the first rule; at the limit it creeps within 0.02–0.12 mm of 6.35 mm
+    creeping = [7.0106, 8.0201, 4.6555, 2.7259, 3.7388, 2.0194, 1.6121, 1.7051, 1.7408, 1.6314, 1.3634, 1.1041,
+                1.0808, 1.2581, 1.0639, 1.1706, 1.0813, 0.9110, 0.9957, 1.1526, 1.2171, 1.1156, 1.2007, 1.1971,
+                0.9634, 0.7820, 0.6688, 1.1470, 0.8099, 0.6453, 0.5887, 0.6291, 0.5938, 0.5005, 0.4488, 0.9720,
+                0.4128, 0.4011, 0.5328, 0.4981, 0.4714, 0.5948, 0.4105, 0.3302, 0.3116, 0.7590, 0.2879, 0.2801,
+                0.2767, 0.3256, 0.3658, 0.3654, 0.3746, 0.3774, 0.3790, 0.5966, 0.5408, 0.3887, 0.3814, 0.4405,
+                0.4077, 0.4031, 0.3918, 0.3869, 0.3873, 0.3749, 0.4228, 0.3999, 0.3987, 0.4437, 0.3192, 0.2434,
+                0.2226, 0.3070, 0.2808, 0.2619, 0.2466, 0.3053, 0.2357, 0.5105, 0.2340, 0.2149, 0.2093, 0.1998,
+                0.1952, 0.2425, 0.1951, 0.1611, 0.1778, 0.2097, 0.1529, 0.1605, 0.1558, 0.1283, 0.1606, 0.1522,
+                0.1260, 0.2170, 0.2025, 0.1486, 0.1763, 0.1426, 0.1302, 0.1738, 0.1223, 0.1038, 0.1390, 0.1241,
+                0.1065, 0.1848, 0.1271, 0.1096, 0.1141, 0.1015, 0.0903, 0.0828, 0.1356, 0.1344, 0.1317, 0.1131,
+                0.0944, 0.0886, 0.0701, 0.0673, 0.1094, 0.0867, 0.0668, 0.0814, 0.0468, 0.0442, 0.0465, 0.1120,
+                0.0599, 0.0438, 0.0362, 0.0286, 0.0277, 0.0682, 0.0615, 0.0463, 0.0425, 0.0783, 0.0553, 0.1194,
+                0.0251, 0.1053, 0.0218, 0.0956, 0.1114, 0.0966]
+    assert len(creeping) == WALL_MAX_ITERATIONS
+    assert [n for n in range(1, len(creeping) + 1) if wall_iteration_stalled(creeping[:n], 6.35)] == [len(creeping)]
+    assert not wall_iteration_stalled(creeping, 3.0)  # the last change, 0.097 mm, is above 3 % of 3 mm
 
 
 def test_progress_runs_through_every_phase_in_order(placed):

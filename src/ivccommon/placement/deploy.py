@@ -61,7 +61,8 @@ Procedure (:func:`place_filter`):
    Aitken's factor), until the wall displacement changes by less than ``WALL_RELATIVE_TOLERANCE`` of
    its largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices) and the law's wall
    lies within ``WALL_OFFSET_TOLERANCE_MM`` of the wall shape at the pressing nodes, or it stalls
-   within ``WALL_STALL_TOLERANCE`` (warned); :class:`PlacementError` after ``WALL_MAX_ITERATIONS``.
+   within ``WALL_STALL_TOLERANCE`` (warned, also at ``WALL_MAX_ITERATIONS``); :class:`PlacementError` after
+   ``WALL_MAX_ITERATIONS`` beyond it.
 6. **Detach**: the holder springs are relaxed geometrically to zero (then the wall iteration once
    more), so the hub finds its own lateral position and tilt; a design that needs the holder to stay
    stable keeps the weakest spring that converged, with a warning (frictionless contact leaves the
@@ -1193,14 +1194,16 @@ def place_filter(
 
 
 def wall_iteration_stalled(changes: list[float], size_mm: float) -> bool:
-    """Whether a filter–wall iteration whose wall changes (mm, in order) are ``changes`` has stalled: none of
-    the last ``WALL_STALL_ITERATIONS`` fell a tenth below the smallest before them, and the last is within
-    ``WALL_STALL_TOLERANCE`` of the largest wall displacement ``size_mm``."""
+    """Whether a filter–wall iteration whose wall changes (mm, in order) are ``changes`` has stalled: the last is
+    within ``WALL_STALL_TOLERANCE`` of the largest wall displacement ``size_mm``, and none of the last
+    ``WALL_STALL_ITERATIONS`` fell a tenth below the smallest before them, or the iteration is at its limit
+    (``WALL_MAX_ITERATIONS``: it still creeps, its minima falling by a tenth now and then within its jitter)."""
     smallest, smallest_at = math.inf, 0
     for iteration, change in enumerate(changes, start=1):
         if change < 0.9 * smallest:
             smallest, smallest_at = change, iteration
-    return len(changes) - smallest_at >= WALL_STALL_ITERATIONS and changes[-1] <= WALL_STALL_TOLERANCE * size_mm
+    floor = len(changes) - smallest_at >= WALL_STALL_ITERATIONS or len(changes) >= WALL_MAX_ITERATIONS
+    return floor and changes[-1] <= WALL_STALL_TOLERANCE * size_mm
 
 
 class _WallCoupling:
@@ -1233,7 +1236,9 @@ class _WallCoupling:
     rests on the wall shape its own forces make; C only speeds the iteration.
     The iteration has a floor: a contact node more or less pressing, a leg tip sliding by a tenth of a
     millimetre, moves a dent (on a soft wall in a narrow vein, 0.1–0.2 mm of 6–7 mm). When the change
-    has not fallen a tenth below its smallest for ``WALL_STALL_ITERATIONS`` iterations and is within
+    has not fallen a tenth below its smallest for ``WALL_STALL_ITERATIONS`` iterations, or still creeps at
+    ``WALL_MAX_ITERATIONS`` (its minima falling now and then within the jitter: the TrapEase-like's 42
+    rails in the left-sided phantom, 0.02–0.12 mm of 6.3 mm over its last 20 iterations), and is within
     ``WALL_STALL_TOLERANCE`` of the largest displacement, the wall is accepted as resolved to that
     (a warning says how far).
     """
@@ -1399,8 +1404,9 @@ class _WallCoupling:
                 # the iteration's floor: the wires' contact nodes jitter from one solve to the next (a node more or
                 # less pressing, a leg tip sliding by a tenth of a millimetre moves its dent)
                 entry["stalled"] = True
+                how = "still crept" if iteration == WALL_MAX_ITERATIONS else "stalled"
                 self.warnings.append(
-                    f"vein wall ({stage}): the filter–wall iteration stalled after {iteration} iterations at a change "
+                    f"vein wall ({stage}): the filter–wall iteration {how} after {iteration} iterations at a change "
                     f"of {self.change:.3f} mm ({100 * self.change / self.size:.1f} % of the largest wall displacement, "
                     f"{self.size:.2f} mm): the deformed wall is resolved to that"
                 )
