@@ -370,7 +370,11 @@ def test_wires_the_straight_sheath_puts_beyond_the_wall_are_let_through_and_come
     assert through.legs_in_contact == 6 and through.max_wall_penetration_mm < PENETRATION_TOLERANCE_MM
     assert through.tilt_deg < 1.0
     assert through.leg_force_max_n == pytest.approx(free_legs.leg_force_max_n, rel=0.01)  # the blind end untouched
-    pushed = place_filter(closed_tube(12.0, 49.5), design, centred_site(), rigid, crimped=crimped).result
+    short = PlacementSite(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]), landing_length_mm=48.0)
+    pushed = place_filter(closed_tube(12.0, 49.5), design, short, rigid, crimped=crimped).result
+    assert any(re.search(r"^the deployed filter reaches \d\d mm below the apex, past the iliac confluence \(48 mm ", w)
+               for w in pushed.warnings), pushed.warnings
+    assert not any("past the iliac confluence" in w for w in through.warnings)
     assert any(re.search(r"^\d+ wire nodes of those let through rested up to 0\.\d+ mm beyond the wall after the "
                          "release and were pushed back$", w) for w in pushed.warnings)
     assert pushed.legs_in_contact == 6 and pushed.max_wall_penetration_mm < PENETRATION_TOLERANCE_MM

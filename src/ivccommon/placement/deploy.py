@@ -1569,6 +1569,10 @@ def _outputs(
             f"a wire crosses the vessel wall by {max_pen:.3f} mm, more than the {PENETRATION_TOLERANCE_MM:g} mm "
             "tolerance" + ("" if params.wall.deformable else " (raise penalty_factor)")
         )
+    reach = float(positions[:, 2].max())  # below the apex, mm; the confluence's arc length is at least its depth
+    if site.landing_length_mm is not None and reach > site.landing_length_mm:
+        warnings.append(f"the deployed filter reaches {reach:.0f} mm below the apex, past the iliac confluence "
+                        f"({site.landing_length_mm:.0f} mm along the centerline): it extends into the confluence")
     noun = "legs" if any(m.kind == "leg" for m in design.members) else "members"  # without legs, every member anchors
     if len(legs) and legs_touching < len(legs):
         missing = [name for name in legs if not next(m for m in members if m.name == name).in_contact]
