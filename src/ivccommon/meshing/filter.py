@@ -245,11 +245,11 @@ def room_above_layers(depth: LumenDepth, layers: PrismLayers, kept: Obstacles) -
     kept_points = cKDTree(kept.points_mm) if len(kept.points_mm) else None
 
     def room(points: np.ndarray) -> np.ndarray:
+        if kept_points is None:
+            return np.full(len(points), -np.inf)
         inside, nearest = depth(points)
         _, vertex = wall_points.query(nearest)
         result = inside - layers.thickness_mm[vertex]
-        if kept_points is None:
-            return np.full(len(points), -np.inf)
         offset, _ = kept_points.query(points)
         return np.where(offset <= SAME_SAMPLE_MM, result, -np.inf)
 
