@@ -110,6 +110,7 @@ from ivccommon.devices.model import DeployedFilter, FilterDesign, design_facts
 from ivccommon.errors import InvalidInputError, IvcError
 from ivccommon.placement.beam import rotation_log
 from ivccommon.placement.crimp import (
+    DAMPED_MAX_SOLVES,
     PRESTRAIN_LIMIT,
     CrimpedFigures,
     CrimpError,
@@ -137,8 +138,9 @@ WALL_OFFSET_TOLERANCE_MM = 0.01  # at convergence the law's wall, C (λ − λ_r
 WALL_MAX_ITERATIONS = 150  # a stiff design on the soft wall creeps to its fixed point over ~100 iterations of ~0.5 s
 WALL_STEP_LIMIT_MM = 2.0  # one wall update moves no vertex farther than this
 WALL_DAMPED_MAX_SOLVES = 40  # a wall change not settled in this many damped solves is halved instead (a smaller move
-# of the wall; the release's snaps keep crimp.DAMPED_MAX_SOLVES). The TrapEase-like in idealized spent 154 s in three
-# settles of one wall change and was stopped; with 40 it placed in 257 s
+# of the wall; the release's snaps and the compliance's scaling-in keep crimp.DAMPED_MAX_SOLVES: the TrapEase-like in
+# circumaortic, its caudal hub on the iliac carina, needs more there). The TrapEase-like in idealized spent 154 s in
+# three settles of one wall change and was stopped; with 40 it placed in 257 s
 WALL_STALL_ITERATIONS = 15  # the change not a tenth below its smallest for this many iterations: stalled
 WALL_STALL_TOLERANCE = 0.03  # a stalled iteration is accepted at this share of the largest displacement (warned)
 FLEXIBILITY_UPDATE_MM = 2.0  # the flexibility is computed again where contact points slid farther than this
@@ -1303,11 +1305,12 @@ class _WallCoupling:
 
         return failure
 
-    def _drive(self, apply: Callable[[float, np.ndarray | None], None], label: str) -> SolverResult:
+    def _drive(self, apply: Callable[[float, np.ndarray | None], None], label: str,
+               damped_max_solves: int = DAMPED_MAX_SOLVES) -> SolverResult:
         sheathed = self.sheathed
         return drive_parameter(sheathed.solver, apply, 0.0, 1.0, max_cutbacks=8, failure=self._failure(label),
                                stats=sheathed.stats, error=PlacementError, damping=sheathed.damping,
-                               damped_max_solves=WALL_DAMPED_MAX_SOLVES)
+                               damped_max_solves=damped_max_solves)
 
     def start(self, deployed: SolverResult, report: Callable[[str, float, str], None]) -> SolverResult:
         """Couple the candidates and scale the wall's compliance in (``report(phase, fraction, message)`` as each of
@@ -1450,7 +1453,7 @@ class _WallCoupling:
                 contact.set_state(reference=r0 + alpha * (r1 - r0), vertices=moved, positions=positions)
 
             before = self.sheathed.stats.iterations
-            deployed = self._drive(step, f"{stage} {iteration}")
+            deployed = self._drive(step, f"{stage} {iteration}", WALL_DAMPED_MAX_SOLVES)
             entry["newton_iterations"] = self.sheathed.stats.iterations - before
         raise PlacementError(
             f"vein wall ({stage}): the filter–wall iteration did not converge in {WALL_MAX_ITERATIONS} iterations "
