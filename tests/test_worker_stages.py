@@ -1,4 +1,4 @@
-"""The worker's stage runner, in process, on a real SQLite database (no broker needed)."""
+"""The worker's stage runner, in process, on a real SQLite database (no broker needed); its claim also on PostgreSQL."""
 
 import importlib
 import shutil
@@ -12,6 +12,7 @@ from ivccommon.meshing import build_volume_mesh
 from ivccommon.schemas import MeshParams
 from ivccommon.surface.primitives import capped_tube
 from services.common.db import Artifact, Job, Study
+from tests.service_support import scratch_postgres_database
 
 
 @pytest.fixture
@@ -20,6 +21,22 @@ def tasks(tmp_path, monkeypatch):
     import services.worker.tasks as module
 
     return importlib.reload(module)  # binds the module's settings and database to tmp_path
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def tasks_on(request, tmp_path, monkeypatch):
+    """The worker's module on a SQLite file and on a scratch PostgreSQL database (the service's)."""
+    import services.worker.tasks as module
+
+    monkeypatch.setenv("IVC_DATA_DIR", str(tmp_path))
+    if request.param == "sqlite":
+        yield importlib.reload(module)
+        return
+    with scratch_postgres_database() as url:
+        monkeypatch.setenv("IVC_DATABASE_URL", url)
+        reloaded = importlib.reload(module)
+        yield reloaded
+        reloaded.engine.dispose()  # before the database is dropped
 
 
 def make_job(tasks, **fields) -> str:
@@ -48,6 +65,21 @@ def test_a_stage_that_keeps_killing_its_process_fails_the_job(tasks):
     job = job_of(tasks, job_id)
     assert job.state == "failed"
     assert job.error == "segment: the worker process died 3 times running this stage"
+
+
+def test_a_job_cancelled_after_the_worker_read_it_is_not_started(tasks_on):
+    """The worker reads the job, the API cancels it and commits, then the worker claims it: the claim is
+    conditional on the state it read, so it fails and the cancellation stands (a plain write would undo it)."""
+    job_id = make_job(tasks_on)
+    with tasks_on.Session.begin() as worker:
+        observed = worker.get(Job, job_id).state
+        with tasks_on.Session.begin() as api:
+            api.get(Job, job_id).state = "cancelled"
+        assert not tasks_on._claim(worker, job_id, observed, state="running", stage="segment")
+    assert job_of(tasks_on, job_id).state == "cancelled"
+    with tasks_on.Session.begin() as worker:  # nothing in between: the claim holds
+        assert tasks_on._claim(worker, job_id, "cancelled", state="running", stage="segment")
+    assert job_of(tasks_on, job_id).state == "running"
 
 
 def test_bad_input_fails_the_job_with_the_stage_message(tasks):
