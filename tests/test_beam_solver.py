@@ -310,6 +310,28 @@ def test_damped_continuation_snaps_through_lees_frame_to_the_far_equilibrium():
     assert deflection == pytest.approx(lee_frame_far_deflection(2.0), rel=0.005)
 
 
+def test_a_drive_that_may_stop_short_ends_on_the_last_equilibrium_it_reached():
+    """Undamped, the load cannot pass Lee's frame's limit (1.866 N at 49 mm in displacement control, 1 mm steps): with
+    ``stop_short`` the drive ends at its last converged load, at the limit on the near branch (the far branch at 2 N
+    lies 46 mm further down), instead of raising."""
+    model, node = lee_frame()
+    load = DownwardLoad(model.n_nodes, node)
+    model.add_external(load)
+    solver = StaticSolver(model, SolverSettings(max_iterations=12, max_cutbacks=0))
+    converged: list[float] = []
+
+    def apply(value: float, positions: np.ndarray | None) -> None:
+        load.value = value
+
+    result = drive_parameter(solver, apply, 0.0, 2.0, max_cutbacks=2, stop_short=True,
+                             failure=lambda trial, current, cutbacks, message: "not raised",
+                             on_converged=lambda previous, value, result: converged.append(value))
+    assert load.value == converged[-1]
+    assert load.value == pytest.approx(1.866, rel=0.005)
+    assert result.converged and np.array_equal(result.positions, solver.positions)
+    assert -float(result.displacements[node, 1]) == pytest.approx(49.0, abs=2.0)
+
+
 @pytest.mark.parametrize("max_cutbacks", [6, 8, 12])
 def test_a_generous_halving_budget_does_not_crawl_into_the_limit_point(max_cutbacks):
     """With more halvings allowed (8 in the placement's release), halving alone creeps towards the limit load in

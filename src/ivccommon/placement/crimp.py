@@ -402,6 +402,7 @@ def drive_parameter(
     error: type[IvcError] = CrimpError,
     damping: ViscousDamping | None = None,
     damped_max_solves: int = DAMPED_MAX_SOLVES,
+    stop_short: bool = False,
 ) -> SolverResult:
     """Take a parameter of the external forces from ``current`` to ``target``: one equilibrium per change.
 
@@ -426,10 +427,15 @@ def drive_parameter(
     filter's tilt), damped solves may settle on another equilibrium than the continuation would have
     reached. A settling that has not reached the undamped equilibrium in ``damped_max_solves`` solves
     fails the change, which is then halved.
+
+    With ``stop_short``, a change still failing after ``max_cutbacks`` halvings ends the drive at the last converged
+    value instead of raising, when one converged (the parameter and the solver are already back there; the caller
+    learns the value from its last ``apply``), and returns that result.
     """
     h = target - current
     small = abs(h) * DAMPED_BELOW_SHARE
     failures, regrow, small_failures = 0, 0, 0
+    last: SolverResult | None = None
     while True:
         trial = target if abs(target - current - h) <= 1e-12 * max(1.0, abs(target)) else current + h
         apply(trial, solver.positions)
@@ -450,6 +456,8 @@ def drive_parameter(
             if stats is not None:
                 stats.cutbacks += 1
             if failures > max_cutbacks:
+                if stop_short and last is not None:
+                    return last
                 raise error(failure(trial, current, failures - 1, result.message))
             h *= 0.5
             regrow = REGROW_AFTER
@@ -460,7 +468,7 @@ def drive_parameter(
             stats.steps += 1
         if on_converged is not None:
             on_converged(current, trial, result)
-        current = trial
+        current, last = trial, result
         if trial == target:
             return result
         growth = 1.0 if regrow > 0 else 2.0

@@ -1306,11 +1306,11 @@ class _WallCoupling:
         return failure
 
     def _drive(self, apply: Callable[[float, np.ndarray | None], None], label: str,
-               damped_max_solves: int = DAMPED_MAX_SOLVES) -> SolverResult:
+               damped_max_solves: int = DAMPED_MAX_SOLVES, stop_short: bool = False) -> SolverResult:
         sheathed = self.sheathed
         return drive_parameter(sheathed.solver, apply, 0.0, 1.0, max_cutbacks=8, failure=self._failure(label),
                                stats=sheathed.stats, error=PlacementError, damping=sheathed.damping,
-                               damped_max_solves=damped_max_solves)
+                               damped_max_solves=damped_max_solves, stop_short=stop_short)
 
     def start(self, deployed: SolverResult, report: Callable[[str, float, str], None]) -> SolverResult:
         """Couple the candidates and scale the wall's compliance in (``report(phase, fraction, message)`` as each of
@@ -1445,15 +1445,24 @@ class _WallCoupling:
                 contact.couple(everyone, compliance_old, reference_old)
                 entry["flexibility_updated"] = True
 
+            reached = [0.0]
+
             def step(alpha: float, positions: np.ndarray | None, u0=u_old, u1=u_new, r0=reference_old,
-                     r1=reference_new, c0=compliance_old, c1=compliance_new) -> None:
+                     r1=reference_new, c0=compliance_old, c1=compliance_new, reached=reached) -> None:
+                reached[0] = alpha
                 moved = base.copy()
                 moved[self.vertex_ids] += u0 + alpha * (u1 - u0)
                 contact.compliance = c0 + alpha * (c1 - c0)
                 contact.set_state(reference=r0 + alpha * (r1 - r0), vertices=moved, positions=positions)
 
             before = self.sheathed.stats.iterations
-            deployed = self._drive(step, f"{stage} {iteration}", WALL_DAMPED_MAX_SOLVES)
+            deployed = self._drive(step, f"{stage} {iteration}", WALL_DAMPED_MAX_SOLVES, stop_short=True)
+            if reached[0] < 1.0:
+                # the filter followed the wall change only so far (the TrapEase-like in idealized failed its 12th at
+                # 93 %): the wall stays there, the next iteration answers the forces at it; Aitken's factor restarts
+                self.u = u_old + reached[0] * (u_new - u_old)
+                entry["reached"] = round(reached[0], 4)
+                residual_old = None
             entry["newton_iterations"] = self.sheathed.stats.iterations - before
         raise PlacementError(
             f"vein wall ({stage}): the filter–wall iteration did not converge in {WALL_MAX_ITERATIONS} iterations "
