@@ -58,7 +58,8 @@ Procedure (:func:`place_filter`):
    method, on the tangent planes at the contact points; then *staggered*: the wall is solved under the
    contact forces, the contact surface moves to the new wall shape and the filter is solved again
    (the flexibility still in the law as the Jacobian of the coupling, the shape update relaxed by
-   Aitken's factor), until the wall displacement changes by less than ``WALL_RELATIVE_TOLERANCE`` of
+   Aitken's factor; an update the filter cannot follow all the way leaves the wall at the share it
+   reached), until the wall displacement changes by less than ``WALL_RELATIVE_TOLERANCE`` of
    its largest value or ``WALL_ABSOLUTE_TOLERANCE_MM`` (maximum over the vertices) and the law's wall
    lies within ``WALL_OFFSET_TOLERANCE_MM`` of the wall shape at the pressing nodes, or it stalls
    within ``WALL_STALL_TOLERANCE`` (warned, also at ``WALL_MAX_ITERATIONS``); :class:`PlacementError` after
