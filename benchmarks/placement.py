@@ -1,6 +1,6 @@
 """Time of the whole virtual placement of `g2x-like` (crimp, release, contact, elastic wall), by phase.
 
-    .venv/bin/python benchmarks/placement.py [--repeats 1] [--anatomy idealized]
+    .venv/bin/python benchmarks/placement.py [--repeats 1] [--anatomy idealized] [--tubes]
 
 Two cases, each :func:`ivccommon.placement.deploy.place_filter` with default settings (3 mm sheath,
 nitinol at 37 °C, linear elastic wall E = 0.26 MPa, ν = 0.45, t = 0.5 mm on tissue support of 5e-4 N/mm³):
@@ -10,6 +10,11 @@ nitinol at 37 °C, linear elastic wall E = 0.26 MPa, ν = 0.45, t = 0.5 mm on ti
   truth label (default surface parameters) → :func:`ivccommon.surface.centerline.compute_centerline`
   of the truth → :func:`ivccommon.placement.site.placement_site` (apex 2 mm below the lowest renal
   vein). The phantom's surface and centerline are made once, outside the timing.
+
+With ``--tubes``, also the issue's acceptance tubes, each placed once from one shared crimp (not timed against
+the goal): the round 16, 20 and 28 mm tubes beside the 24 mm one, and an oval 26 × 16 mm tube. For each, besides
+the figures: the mean force per leg, and at the leg tips' ring the radial wall displacement's largest value and
+its dominant angular harmonic (six lobes under six legs) with that harmonic's ratio to the next largest.
 
 Reports the median wall time of ``--repeats`` runs, the per-phase times of the last run, the Newton
 iterations, wall iterations and the main figures (tilt, penetration, leg forces, wall displacement).
@@ -33,14 +38,17 @@ from _common import median_seconds, save  # noqa: E402
 from ivccommon.devices import catalog_design  # noqa: E402
 from ivccommon.imaging.phantom import make_phantom  # noqa: E402
 from ivccommon.pipeline import build_surface  # noqa: E402
-from ivccommon.placement.deploy import place_filter  # noqa: E402
+from ivccommon.placement.deploy import crimp_for_placement, place_filter  # noqa: E402
 from ivccommon.placement.site import PlacementSite, placement_site  # noqa: E402
 from ivccommon.schemas import PlacementParams, SurfaceParams  # noqa: E402
 from ivccommon.surface.centerline import Centerline, compute_centerline  # noqa: E402
 from ivccommon.surface.mesh import SurfaceMesh  # noqa: E402
-from ivccommon.surface.primitives import capped_tube  # noqa: E402
+from ivccommon.surface.primitives import capped_tube, radial_harmonics  # noqa: E402
 
 GOAL_SECONDS = 60.0
+#: The acceptance tubes of ``--tubes``: name → semi-axes (mm) along x and y.
+TUBES_MM = {"tube_16mm": (8.0, 8.0), "tube_20mm": (10.0, 10.0), "tube_24mm": (12.0, 12.0), "tube_28mm": (14.0, 14.0),
+            "oval_26x16mm": (13.0, 8.0)}
 
 
 def phantom_case(anatomy: str) -> tuple[SurfaceMesh, Centerline, dict]:
@@ -81,18 +89,44 @@ def summary(result) -> dict:
     }
 
 
+def leg_tip_ring(tube: SurfaceMesh, placement) -> dict:
+    """The mean force per leg and the radial wall displacement at the leg tips' ring (mm): largest, dominant lobes."""
+    legs = [m for m in placement.device.design.members if m.kind == "leg"]
+    z_tips = float(np.mean([placement.node_positions[m.nodes[-1]][2] for m in legs]))
+    amplitudes, radial = radial_harmonics(tube, placement.vessel_surface, z_tips)
+    order = np.argsort(amplitudes)[::-1]
+    return {"leg_force_mean_n": placement.result.leg_force_mean_n, "leg_tip_z_mm": round(z_tips, 3),
+            "leg_tip_max_radial_mm": round(float(radial.max()), 4), "lobes": int(order[0]) + 1,
+            "lobe_dominance": round(float(amplitudes[order[0]] / amplitudes[order[1]]), 2)}
+
+
+def acceptance_tubes(design, params: PlacementParams, site: PlacementSite) -> dict:
+    """Every tube of :data:`TUBES_MM` placed once from one crimp: the figures and the leg-tip ring."""
+    crimped = crimp_for_placement(design, params)
+    out = {}
+    for name, (a_mm, b_mm) in TUBES_MM.items():
+        tube = capped_tube(a_mm, b_mm)
+        start = time.perf_counter()
+        placement = place_filter(tube, design, site, params, crimped=crimped)
+        out[name] = {"seconds": round(time.perf_counter() - start, 3), **leg_tip_ring(tube, placement),
+                     **summary(placement.result)}
+        print(name, {k: v for k, v in out[name].items() if k not in ("warnings", "phases_s")}, flush=True)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--anatomy", default="idealized")
+    parser.add_argument("--tubes", action="store_true", help="also the acceptance tubes (16-28 mm round, 26 x 16 oval)")
     args = parser.parse_args()
     design = catalog_design("g2x-like")
     params = PlacementParams()
     cases = {}
 
     tube = capped_tube(12.0)
-    site = PlacementSite(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]))
-    seconds, placement = median_seconds(lambda: place_filter(tube, design, site, params), repeats=args.repeats)
+    tube_site = PlacementSite(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]))
+    seconds, placement = median_seconds(lambda: place_filter(tube, design, tube_site, params), repeats=args.repeats)
     cases["tube_24mm"] = {"seconds": round(seconds, 3), "within_goal": seconds < GOAL_SECONDS,
                           "triangles": int(len(tube.faces)), **summary(placement.result)}
     print("tube_24mm", cases["tube_24mm"], flush=True)
@@ -107,6 +141,8 @@ def main() -> None:
 
     payload = {"design": design.name, "repeats": args.repeats, "goal_seconds": GOAL_SECONDS,
                "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "cases": cases}
+    if args.tubes:
+        payload["acceptance_tubes"] = acceptance_tubes(design, params, site=tube_site)
     print(f"written {save('placement', payload)}")
 
 

@@ -56,7 +56,7 @@ from ivccommon.placement.site import PlacementSite, placement_site
 from ivccommon.schemas import PlacementParams, PlacementResult, SurfaceParams, VesselWallParams
 from ivccommon.surface.centerline import compute_centerline, infrarenal_path
 from ivccommon.surface.mesh import SurfaceMesh, read_surface
-from ivccommon.surface.primitives import capped_tube
+from ivccommon.surface.primitives import capped_tube, radial_harmonics
 
 DIAMETERS = (16.0, 20.0, 24.0, 28.0)
 # The 16 mm tube's legs used to end pressing unevenly on some machines (AMD EPYC with AVX-512: a three-lobed section,
@@ -111,16 +111,6 @@ def oval(design, crimped):
 
 def legs_of(result: PlacementResult):
     return [m for m in result.members if m.kind == "leg"]
-
-
-def radial_harmonics(before: SurfaceMesh, after: SurfaceMesh, z_mm: float, half_width_mm: float = 0.8):
-    """Amplitudes (mm) of the angular harmonics 1…12 of the radial wall displacement in the ring around z."""
-    wall = np.unique(before.faces[before.face_patch == 0])
-    ring = wall[np.abs(before.vertices_mm[wall, 2] - z_mm) < half_width_mm]
-    phi = np.arctan2(before.vertices_mm[ring, 1], before.vertices_mm[ring, 0])
-    radial = np.column_stack([np.cos(phi), np.sin(phi)])
-    u = np.einsum("ij,ij->i", (after.vertices_mm - before.vertices_mm)[ring, :2], radial)
-    return np.array([abs(np.mean(u * np.exp(-1j * k * phi))) for k in range(1, 13)]), u
 
 
 # ----------------------------------------------------------------- round tubes, elastic wall

@@ -50,3 +50,22 @@ def capped_tube(a_mm: float, b_mm: float | None = None, *, length_mm: float = 12
     outlet = np.stack([np.full(n, top), m * n + j, m * n + (j + 1) % n], 1)
     patch = np.concatenate([np.zeros(len(wall)), np.ones(n), np.full(n, 2)]).astype(np.int32)
     return SurfaceMesh(vertices, np.concatenate([wall, inlet, outlet]), patch, ("wall", "inlet", "outlet"))
+
+
+def radial_harmonics(before: SurfaceMesh, after: SurfaceMesh, z_mm: float,
+                     half_width_mm: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+    """Amplitudes (mm) of the angular harmonics 1…12 of the radial wall displacement in a ring of a tube along z.
+
+    ``before`` is a tube along +z through the origin (as :func:`capped_tube` makes it), ``after`` the same mesh
+    deformed; the ring is the wall vertices within ``half_width_mm`` of ``z_mm``. Returns the amplitudes (index
+    k - 1 for harmonic k: six lobes under six legs show as the largest at index 5) and the radial displacements
+    (mm, outward positive) of the ring's vertices.
+    """
+    wall = np.unique(before.faces[before.face_patch == 0])
+    ring = wall[np.abs(before.vertices_mm[wall, 2] - z_mm) < half_width_mm]
+    if len(ring) == 0:
+        raise InvalidInputError(f"no wall vertex within {half_width_mm} mm of z = {z_mm} mm")
+    phi = np.arctan2(before.vertices_mm[ring, 1], before.vertices_mm[ring, 0])
+    radial = np.column_stack([np.cos(phi), np.sin(phi)])
+    u = np.einsum("ij,ij->i", (after.vertices_mm - before.vertices_mm)[ring, :2], radial)
+    return np.array([abs(np.mean(u * np.exp(-1j * k * phi))) for k in range(1, 13)]), u
