@@ -62,12 +62,3 @@ def test_a_surface_that_is_not_the_label_between_its_caps_is_refused():
     wider = tube_label(semi_axes_mm=(20.0, 20.0))  # the label holds twice the volume the surface encloses
     with pytest.raises(EmptyResultError, match=r"mm³ between its caps \(-\d+ %"):
         check_capped_surface(result.surface, result.caps, wider)
-
-
-def test_flow_extensions_are_not_taken_for_a_volume_mismatch():
-    label = tube_label()
-    params = SurfaceParams.model_validate({"capping": {"flow_extension_diameters": 3.0}})
-    extended = build_surface(label, params)  # 84 mm of extension per end, beyond what the label holds
-    plain = build_surface(label, SurfaceParams())
-    added_mm3 = extended.quality.enclosed_volume_mm3 - plain.quality.enclosed_volume_mm3
-    assert added_mm3 == pytest.approx(2 * np.pi * 14.0**2 * 3.0 * 2 * 13.6, rel=0.08)

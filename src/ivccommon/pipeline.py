@@ -262,8 +262,7 @@ def build_surface(label: LabelMap, params: SurfaceParams, progress: ProgressCall
         surface = remesh_isotropic(surface, params.remeshing)
         step("remeshing", 0.8, f"remeshed to {params.remeshing.target_edge_mm} mm edges")
     if caps:
-        extension = params.capping.flow_extension_diameters * 2.0
-        check_capped_surface(surface, caps, label, extensions_mm=[extension * end.radius_mm for end in ends])
+        check_capped_surface(surface, caps, label)
     reference = None
     if truth is not None:
         reference, _ = clip_and_cap(truth_surface(truth), ends, params=params.capping, branch_points_mm=polylines)

@@ -99,13 +99,11 @@ def clip_and_cap(surface: SurfaceMesh, ends: Sequence[BranchEnd], *, params: Cap
     return assign_cap_patches(capped, caps), caps
 
 
-def check_capped_surface(surface: SurfaceMesh, caps: Sequence[Cap], label: LabelMap, *,
-                         extensions_mm: Sequence[float] = ()) -> float:
+def check_capped_surface(surface: SurfaceMesh, caps: Sequence[Cap], label: LabelMap) -> float:
     """Refuse a capped surface that is not the label's vessel between its caps; return the volume ratio.
 
-    Every cap patch must hold triangles, and the surface's enclosed volume, less the flow extensions
-    (``extensions_mm``, per cap: the cap's area times its length), must lie within
-    ``MAX_VOLUME_MISMATCH`` of the label's volume between the cut planes (label voxels beyond a cut
+    Every cap patch must hold triangles, and the surface's enclosed volume must lie within
+    ``MAX_VOLUME_MISMATCH`` of the label's volume between the cap planes (label voxels beyond a cap's
     plane, within ``NEAR_END_RADII`` cap radii of its axis, are what the cut removed).
 
     Raises
@@ -119,22 +117,17 @@ def check_capped_surface(surface: SurfaceMesh, caps: Sequence[Cap], label: Label
         raise EmptyResultError(f"the capped surface has no triangles in patch(es) {', '.join(empty)}")
     points = label.index_to_world(np.argwhere(label.array > 0)[:, ::-1])
     kept = np.ones(len(points), bool)
-    extensions = list(extensions_mm) or [0.0] * len(caps)
-    corners = surface.vertices_mm[surface.faces]
-    areas = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
-    extension_mm3 = sum(float(areas[surface.face_patch == surface.patch_names.index(cap.patch)].sum()) * length
-                        for cap, length in zip(caps, extensions, strict=True))
-    for cap, length in zip(caps, extensions, strict=True):
-        offsets = points - (cap.centre_mm - length * cap.normal)
+    for cap in caps:
+        offsets = points - cap.centre_mm
         along = offsets @ cap.normal
         radial = np.linalg.norm(offsets - np.outer(along, cap.normal), axis=1)
         kept &= ~((along > 0) & (radial < NEAR_END_RADII * cap.radius_mm))
     between_mm3 = float(np.count_nonzero(kept)) * label.voxel_volume_mm3
-    enclosed_mm3 = signed_volume_mm3(surface.vertices_mm, surface.faces) - extension_mm3
+    enclosed_mm3 = signed_volume_mm3(surface.vertices_mm, surface.faces)
     ratio = enclosed_mm3 / between_mm3 if between_mm3 > 0 else 0.0
     if abs(ratio - 1.0) > MAX_VOLUME_MISMATCH:
         raise EmptyResultError(
-            f"the capped surface encloses {enclosed_mm3:.0f} mm³ (flow extensions aside) but the label holds {between_mm3:.0f} mm³ between "
+            f"the capped surface encloses {enclosed_mm3:.0f} mm³ but the label holds {between_mm3:.0f} mm³ between "
             f"its caps ({100 * (ratio - 1):+.0f} %, more than ±{100 * MAX_VOLUME_MISMATCH:.0f} %): the caps or the "
             "surface do not match the vessel (check the label's ends)")
     return ratio
