@@ -37,8 +37,8 @@ def check_segmentation(volume: Volume, label: LabelMap, params: SegmentationChec
     shell = (outside_distance >= 2.0) & (outside_distance <= 4.0)
     vessel_hu = float(np.median(values[sub]))
     surroundings_hu = float(np.median(values[shell])) if shell.any() else vessel_hu
-    radius = float(ndimage.distance_transform_edt(sub, sampling=spacing_kji).max())
-    slice_area = np.count_nonzero(sub, axis=(1, 2)) * spacing_kji[1] * spacing_kji[2]
+    radius = inscribed_radius_mm(sub, spacing_kji)
+    slice_area = largest_slice_area_mm2(sub, spacing_kji)
     second = extra_lumen_mm(sub, spacing_kji, params.lumen_area_mm2, superior_last=volume.direction[2, 2] >= 0)
 
     warnings = []
@@ -49,8 +49,8 @@ def check_segmentation(volume: Volume, label: LabelMap, params: SegmentationChec
     if radius > params.max_vein_radius_mm:
         warnings.append(f"a {radius:.0f} mm-radius ball fits inside the segmentation; no vein is that wide "
                         f"(limit {params.max_vein_radius_mm:.0f} mm): it reaches an organ-sized blob (liver, kidney)")
-    if slice_area.max() > params.max_cross_section_mm2:
-        warnings.append(f"one slice cuts {slice_area.max():.0f} mm² of the segmentation, more than a vein tree "
+    if slice_area > params.max_cross_section_mm2:
+        warnings.append(f"one slice cuts {slice_area:.0f} mm² of the segmentation, more than a vein tree "
                         f"({params.max_cross_section_mm2:.0f} mm²): it spreads into an organ")
     if volume_ml > params.max_vein_ml:
         warnings.append(f"the segmentation holds {volume_ml:.0f} mL, more than an IVC with its iliac veins "
@@ -61,8 +61,21 @@ def check_segmentation(volume: Volume, label: LabelMap, params: SegmentationChec
                         "arteries (or a duplicated IVC: check)")
     return SegmentationCheck(volume_ml=round(volume_ml, 2), vessel_hu=round(vessel_hu, 1),
                              surroundings_hu=round(surroundings_hu, 1), largest_ball_radius_mm=round(radius, 1),
-                             largest_slice_area_mm2=round(float(slice_area.max()), 1), second_lumen_mm=round(second, 1),
+                             largest_slice_area_mm2=round(slice_area, 1), second_lumen_mm=round(second, 1),
                              warnings=warnings)
+
+
+def inscribed_radius_mm(region: np.ndarray, spacing_kji: np.ndarray) -> float:
+    """Radius of the largest ball inside ``region``, mm (0 when empty)."""
+    if not region.any():
+        return 0.0
+    box = bounding_box(region, margin=1)
+    return float(ndimage.distance_transform_edt(region[box], sampling=spacing_kji).max())
+
+
+def largest_slice_area_mm2(region: np.ndarray, spacing_kji: np.ndarray) -> float:
+    """The largest area of ``region`` in one slice of the array's first axis, mm²."""
+    return float(np.count_nonzero(region, axis=(1, 2)).max() * spacing_kji[1] * spacing_kji[2])
 
 
 def extra_lumen_mm(region: np.ndarray, spacing_kji: np.ndarray, lumen_area_mm2: float, *,

@@ -52,7 +52,7 @@ from ivccommon.errors import EmptyResultError, SeedError
 from ivccommon.imaging.volume import LabelMap, Volume
 from ivccommon.progress import ProgressCallback
 from ivccommon.schemas import LeakControlledParams, SegmentationCheckParams, SegmentationMarks
-from ivccommon.segmentation.checks import extra_lumen_mm
+from ivccommon.segmentation.checks import extra_lumen_mm, inscribed_radius_mm, largest_slice_area_mm2
 from ivccommon.segmentation.leak_guard import LeakCut, cut_leaks
 from ivccommon.segmentation.masks import bounding_box, fill_holes
 from ivccommon.segmentation.region_growing import check_region_size, flood_from_seeds, values_around_seeds
@@ -292,26 +292,13 @@ def _leak(region: np.ndarray, previous: np.ndarray | None, settled: bool, grid_m
             return f"the region would grow from {before_ml:.0f} to {volume_ml:.0f} mL in one step"
     if volume_ml > params.max_vein_ml:
         return f"the region holds {volume_ml:.0f} mL, more than any IVC with its iliac veins ({params.max_vein_ml:.0f})"
-    radius = _inscribed_radius_mm(region, grid_mm)
+    radius = inscribed_radius_mm(region, grid_mm)
     if radius > params.max_vein_radius_mm:
         return f"a {radius:.0f} mm-radius ball fits in the region (an organ: no vein is that wide)"
-    area = _largest_cross_section_mm2(region, grid_mm)
+    area = largest_slice_area_mm2(region, grid_mm)
     if area > params.max_cross_section_mm2:
         return f"a slice cuts {area:.0f} mm² of the region (an organ: an IVC with its renal veins cuts < 1,500)"
     return ""
-
-
-def _inscribed_radius_mm(region: np.ndarray, spacing_kji: np.ndarray) -> float:
-    """Radius of the largest ball inside ``region``, mm (0 when empty)."""
-    if not region.any():
-        return 0.0
-    box = bounding_box(region, margin=1)
-    return float(ndimage.distance_transform_edt(region[box], sampling=spacing_kji).max())
-
-
-def _largest_cross_section_mm2(region: np.ndarray, spacing_kji: np.ndarray) -> float:
-    """The largest area of ``region`` in one slice of the array's first axis, mm²."""
-    return float(np.count_nonzero(region, axis=(1, 2)).max() * spacing_kji[1] * spacing_kji[2])
 
 
 def _grow_local_rim(region: np.ndarray, smoothed: np.ndarray, vessel: float, upper: float,
